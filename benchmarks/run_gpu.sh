@@ -15,8 +15,10 @@ run() {  # name, timeout, command...
   timeout "$limit" "$@" > "$OUT/$name.json" 2>> "$OUT/errors.log"
   echo "$name rc=$?" >> "$OUT/gpu.txt"
 }
-run fuzzy_gpu 170 python3 benchmarks/fuzzy_inference.py --device cuda --json
-run wheeled_gpu 150 python3 benchmarks/wheeled_step.py --device cuda --sizes 4096,65536,1048576,16777216 --peers warp,torchrl --json
-run soccer_gpu 150 python3 benchmarks/soccer_step.py --device cuda --sizes 4096,65536,1048576,16777216 --impls warp,rollout --json
+run fuzzy_gpu 120 python3 benchmarks/fuzzy_inference.py --device cuda --json
 run wheeled_check 60 python3 benchmarks/wheeled_gpu_check.py
+run wheeled_gpu 90 python3 benchmarks/wheeled_step.py --device cuda --sizes 4096,65536,1048576,16777216 --peers warp,torch --json
+run wheeled_rollout 90 python3 benchmarks/wheeled_step.py --device cuda --sizes 4096,65536,1048576 --peers warp,torchrl --json
+run soccer_gpu 90 python3 benchmarks/soccer_step.py --device cuda --sizes 4096,65536,1048576,16777216 --impls warp --budget 1.0 --repeats 2 --json
+run soccer_rollout 90 python3 benchmarks/soccer_step.py --device cuda --sizes 4096,65536,1048576 --impls rollout --budget 1.0 --repeats 2 --json
 cat "$OUT/gpu.txt"

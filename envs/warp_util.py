@@ -1,7 +1,8 @@
 """Warp plumbing shared by the simulators: init, device names, torch views, keyed noise.
 
 * :func:`init` initialises Warp once, quietly, with its kernel cache on disk.
-* :func:`warp_device` maps a torch device to Warp's name (``cpu``, ``cuda:0``).
+* :func:`torch_device` normalises a device (``"cuda"`` -> ``cuda:<current>``), so it compares
+  equal to the device of the tensors made on it; :func:`warp_device` maps it to Warp's name.
 * :func:`view` makes a zero-copy Warp array of a torch tensor (make it once per buffer, not per
   step: the torch tensor must stay alive and must not be reallocated).
 * :func:`noise_state` is a Warp function giving an RNG state keyed on (seed, robot, step,
@@ -17,7 +18,7 @@ import os
 import torch
 import warp as wp
 
-__all__ = ["init", "warp_device", "view", "noise_state", "noise_stream"]
+__all__ = ["init", "torch_device", "warp_device", "view", "noise_state", "noise_stream"]
 
 _initialised = False
 
@@ -31,6 +32,14 @@ def init() -> None:
         wp.config.log_level = wp.LOG_WARNING  # no banner, no per-module "load took" lines
     wp.init()
     _initialised = True
+
+
+def torch_device(device: torch.device | str) -> torch.device:
+    """``device`` with an explicit index for CUDA (``torch.device("cuda") != tensor.device``)."""
+    device = torch.device(device)
+    if device.type == "cuda" and device.index is None:
+        return torch.device("cuda", torch.cuda.current_device())
+    return device
 
 
 def warp_device(device: torch.device | str) -> str:

@@ -21,7 +21,25 @@ learner's interval edges: the vote is constant on each), ``H`` records per episo
 The executed action is the midpoint of the winning segment; ties are broken at random with
 probability proportional to the segment's width (uniform over the argmax set of eq 15).
 
-Choices where P4 is silent are in :class:`TbfEnsembleParams` (each marked *(choice)*).
+Choices where P4 is silent (values in :class:`TbfEnsembleParams`, each marked *(choice)*):
+
+* sizes: ``N = 100`` learners, an initial subset of 20 that grows by 5 after each mistake;
+  learners outside the subset neither vote nor learn (P4: new learners "start learning from the
+  moment they are incorporated"); ``A = 5`` intervals from uniform random cuts of
+  ``[-0.8, 0.8]`` rad/s;
+* the executed action is the midpoint of the most voted segment; ties go first to the count
+  without the gate (so when ``U`` discards every vote, the policies still decide rather than a
+  coin -- without this a run can lock in a state where every learner is gated and none can
+  ever be ungated), then to a random segment with probability proportional to its width;
+* ``U`` lives in [0, 1] (P4 defines it as {0, 1} but speaks of increasing and decreasing it):
+  ``+1`` for the learners whose policy contained the executed action in the last 10 records
+  before a failure (the stretch the robot backs up over), ``-0.5`` for those that did so 20 or
+  more records before the end of an episode; the vote weight is ``1 - U`` (eq 15), and after a
+  mistake every state with ``U > 0`` of an active learner takes the greedy interval;
+* an episode ends at a negative reward or after 100 records (30 s); its targets come from one
+  backward sweep (see :mod:`fuzzyrl.tables` for how that differs from P4's literal loop);
+* ``Q`` of every (state, interval) of the ART capacity is drawn in [-1, -0.95] at construction,
+  so a new state's policy is greedy in random values (eq 14).
 
 All randomness is keyed (:class:`fuzzyrl.rng.KeyedRNG`) on the global run and learner index, so
 run ``i`` is the same alone or in a batch of 30.
@@ -151,22 +169,30 @@ def vote_counts(choice: Tensor, seg_interval: Tensor, weight: Tensor) -> Tensor:
     return (hit.to(weight.dtype) * weight.unsqueeze(-1)).sum(dim=1)
 
 
-def select_segment(votes: Tensor, widths: Tensor, u: Tensor, tol: float = 1e-6) -> Tensor:
+def select_segment(votes: Tensor, widths: Tensor, u: Tensor, secondary: Tensor | None = None,
+                   tol: float = 1e-6) -> Tensor:
     """The most voted segment of each run; ties at random, with probability proportional to width.
 
     Args:
         votes: ``[R, S]``; widths: ``[R, S]`` (> 0 for a segment to be eligible); u: ``[R, S]``
             uniform [0, 1) draws (Gumbel tie-break).
+        secondary: ``[R, S]`` or None: among segments tied on ``votes``, those with the most
+            ``secondary`` votes win before the random draw (the ensemble passes the ungated
+            counts, so when the gate discards every vote the learners' policies still decide).
         tol: votes within ``tol`` of the maximum count as tied.
 
     Returns:
         ``[R]`` long segment index.
     """
     ok = widths > 0
-    best = torch.where(ok, votes, torch.full_like(votes, -torch.inf)).amax(dim=1, keepdim=True)
+    ninf = torch.full_like(votes, -torch.inf)
+    best = torch.where(ok, votes, ninf).amax(dim=1, keepdim=True)
     top = ok & (votes >= best - tol)
+    if secondary is not None:
+        best2 = torch.where(top, secondary, ninf).amax(dim=1, keepdim=True)
+        top &= secondary >= best2 - tol
     gumbel = -torch.log(-torch.log(u.clamp(1e-7, 1 - 1e-7)))
-    key = torch.where(top, torch.log(widths.clamp_min(1e-30)) + gumbel, torch.full_like(votes, -torch.inf))
+    key = torch.where(top, torch.log(widths.clamp_min(1e-30)) + gumbel, ninf)
     return key.argmax(dim=1)
 
 
@@ -277,7 +303,7 @@ class TbfEnsembleParams:
     """``N``, learners per ensemble *(choice)*"""
     subset: int = 20
     """``M``, learners in the initial voting subset, ``M < N`` *(choice)*"""
-    grow: int = 1
+    grow: int = 5
     """learners added to the subset after each mistake *(choice: P4 says "some")*"""
     intervals: int = 5
     """``A``, action intervals per learner *(choice)*"""
@@ -304,14 +330,15 @@ class TbfEnsembleParams:
     gate: bool = True
     """use ``U`` in the vote (eq 15); False: every active learner votes with weight 1 (``U`` still
     drives mutation)"""
-    gate_near: int = 5
-    """records before a failure whose voters get ``U`` increased *(choice)*"""
+    gate_near: int = 10
+    """records before a failure whose voters get ``U`` increased *(choice: the stretch the robot
+    backs up over)*"""
     gate_far: int = 20
     """records from the episode's end beyond which voters get ``U`` decreased *(choice)*"""
     gate_up: float = 1.0
     """``U`` increase (1: binary, ``U`` in {0, 1} as P4 defines it)"""
-    gate_down: float = 1.0
-    """``U`` decrease"""
+    gate_down: float = 0.5
+    """``U`` decrease *(choice)*"""
 
     def __post_init__(self):
         if not (1 <= self.subset <= self.learners):
@@ -454,13 +481,15 @@ class TbfEnsemble(nn.Module):
         valid = states >= 0
         s = states.clamp_min(0).unsqueeze(-1)
         choice = self.policy.gather(2, s).squeeze(-1)
-        weight = valid.to(self.q.dtype)
-        if self.params.gate:
-            weight = weight * (1.0 - self.gate.gather(2, s).squeeze(-1))
-        votes = vote_counts(choice, self.seg_interval, weight)
-        u = KeyedRNG(4 * self.seed + 3, self._run_ids, self.tie_counter).uniform((votes.shape[1],), mask)
+        plain = valid.to(self.q.dtype)
+        u = KeyedRNG(4 * self.seed + 3, self._run_ids, self.tie_counter).uniform((self.widths.shape[1],), mask)
         self.tie_counter.add_(mask.long())
-        seg = select_segment(votes, self.widths, u)
+        if self.params.gate:  # eq 15; ties (e.g. every vote discarded) go to the ungated count
+            weight = plain * (1.0 - self.gate.gather(2, s).squeeze(-1))
+            votes = vote_counts(choice, self.seg_interval, weight)
+            seg = select_segment(votes, self.widths, u, secondary=vote_counts(choice, self.seg_interval, plain))
+        else:
+            seg = select_segment(vote_counts(choice, self.seg_interval, plain), self.widths, u)
         self._choice = choice
         return self.mids.gather(1, seg.unsqueeze(1)).squeeze(1), seg
 

@@ -233,15 +233,15 @@ class ControllerKernel:
         member_f += [y, values, plan_f]
         member_i = [table, order]
         # float block per member, and the offsets of its fields
-        f_parts = [m.reshape(n_pop, -1) for m in member_f]
+        f_parts = [m.reshape(n_pop, -1).cpu() for m in member_f]  # packed on the CPU, moved once
         f_off = torch.tensor([0] + [t.shape[-1] for t in f_parts]).cumsum(0).tolist()
         f_block = torch.cat(f_parts, -1)
-        i_parts = [m.reshape(n_pop, -1).to(torch.int32) for m in member_i]
+        i_parts = [m.reshape(n_pop, -1).to(torch.int32).cpu() for m in member_i]
         i_off = torch.tensor([0] + [t.shape[-1] for t in i_parts]).cumsum(0).tolist()
         i_block = torch.cat(i_parts, -1)
-        shared_f = torch.cat([c.rule_weights.to(f32), c.default.to(f32)])
-        gauss = ((sets.kind == mf.GAUSSIAN) & sets.valid).to(torch.int32).reshape(-1)
-        ant = c.antecedents.to(torch.int32).reshape(-1)
+        shared_f = torch.cat([c.rule_weights.to(f32), c.default.to(f32)]).cpu()
+        gauss = ((sets.kind == mf.GAUSSIAN) & sets.valid).to(torch.int32).reshape(-1).cpu()
+        ant = c.antecedents.to(torch.int32).reshape(-1).cpu()
         head = torch.zeros(_HEADER, dtype=torch.int32)
         i_shared = _HEADER
         head[[_H_IN, _H_SETS, _H_RULES, _H_OUT, _H_TERMS, _H_SLOTS, _H_INT, _H_LINES, _H_MODE, _H_MIN]] = torch.tensor(

@@ -182,18 +182,29 @@ def backward_tbf(
     Returns:
         ``x [*P, H]`` targets (s); 0 at ``k >= length``.
 
-    A loop over ``H`` (elementwise, so the result for one learner does not depend on the batch).
+    Computed in closed form, :math:`\lambda^k x_k = \sum_{i \ge k} \lambda^i c_i` with
+    :math:`c_i = \lambda T + (1 - \lambda) V_i` (:math:`c_m = x_m`), as a reverse cumulative sum in
+    float64 along each row (so a learner's result does not depend on the batch).
     """
     length = length.to(v.device).expand(v.shape[:-1])
     failed = failed.to(v.device).expand(v.shape[:-1])
-    out = torch.zeros_like(v)
+    h = v.shape[-1]
+    k = torch.arange(h, device=v.device)
+    newest = k == (length.unsqueeze(-1) - 1)
+    start = torch.where(failed.unsqueeze(-1), torch.full_like(v, period), v)
+    c = torch.where(newest, start, lam * period + (1.0 - lam) * v)  # the sweep's inputs
+    c = torch.where(k < length.unsqueeze(-1), c, torch.zeros_like(c))
+    if lam == 0.0:
+        return c
+    if h * math.log10(1.0 / lam) < 250:  # closed form: lam^k x_k = sum_{i >= k} lam^i c_i
+        w = torch.pow(torch.tensor(lam, dtype=torch.float64, device=v.device), k.to(torch.float64))
+        acc = (c.to(torch.float64) * w).flip(-1).cumsum(-1).flip(-1)
+        return (acc / w).to(v.dtype)
+    out = torch.zeros_like(v)  # very long episodes: the loop (lam^H would underflow)
     x = torch.zeros_like(v[..., 0])
-    top = int(length.max()) if length.numel() else 0
-    for k in range(min(top, v.shape[-1]) - 1, -1, -1):
-        rec = lam * (x + period) + (1.0 - lam) * v[..., k]
-        start = torch.where(failed, torch.full_like(x, period), v[..., k])
-        x = torch.where(length > k + 1, rec, torch.where(length == k + 1, start, torch.zeros_like(x)))
-        out[..., k] = x
+    for j in range(h - 1, -1, -1):
+        x = lam * x + c[..., j]
+        out[..., j] = x
     return out
 
 
@@ -238,13 +249,19 @@ def backward_update_(
     v = torch.where(valid, state_tbf(rows, period), torch.zeros(()))
     x = backward_tbf(v, n, failed.reshape(p), lam=lam, period=period)
     target = q_from_tbf(x, period)
+    # Records update Q oldest first; n updates of one entry compound to
+    # Q <- (1 - b)^n Q + sum_j b (1 - b)^(later_j) y_j, later_j = later records of the same pair.
+    idx = torch.where(valid, sc * a + ac, torch.full_like(sc, -1))
+    same = (idx.unsqueeze(2) == idx.unsqueeze(1)) & valid.unsqueeze(2)  # [P, H, H]
+    later = torch.triu(same, diagonal=1).sum(2)
+    count = same.sum(2)
+    keep = 1.0 - beta
+    contrib = torch.where(valid, beta * keep ** later.to(q.dtype) * target, torch.zeros_like(target))
+    decay = torch.ones(p, k * a, dtype=q.dtype, device=q.device)
+    decay.scatter_(1, idx.clamp_min(0), torch.where(valid, keep ** count.to(q.dtype), torch.ones_like(target)))
+    add = torch.zeros(p, k * a, dtype=q.dtype, device=q.device).scatter_add_(1, idx.clamp_min(0), contrib)
     view = flat.view(p, k * a)
-    idx = sc * a + ac
-    for j in range(int(n.max()) if p else 0):  # oldest first: repeated pairs compound
-        ij = idx[:, j : j + 1]
-        cur = view.gather(1, ij)
-        new = cur + beta * (target[:, j : j + 1] - cur)
-        view.scatter_(1, ij, torch.where(valid[:, j : j + 1], new, cur))
+    view.mul_(decay).add_(add)
     return x.reshape(states.shape)
 
 

@@ -76,6 +76,10 @@ def test_vote_counting_with_u_gate_constructed():
     # U = 0.5 halves a vote: [1.5, 1, 2, 1]
     half = vote_counts(choice, seg, torch.tensor([[1.0, 0.5, 1.0]]))
     assert half[0].tolist() == [1.5, 1.0, 2.0, 1.0]
+    # every vote discarded: eq 15 ties everywhere; the ungated counts [2, 1, 2, 1] break the tie
+    none = vote_counts(choice, seg, torch.zeros(1, 3))
+    picks = {int(select_segment(none, widths, torch.rand(1, 4), secondary=votes)) for _ in range(200)}
+    assert picks == {0, 2}
     # the ungated tie between segments 0 (width .3) and 2 (width .2) is broken in proportion to width
     picks = torch.stack([select_segment(votes, widths, torch.rand(1, 4)) for _ in range(4000)])
     assert set(picks.flatten().tolist()) == {0, 2}
@@ -193,10 +197,7 @@ def test_mistake_grows_the_subset_and_mutates_by_the_rules():
     assert mistakes[1] == 0 and ens.size[1] == 4
     assert ens.mistakes.tolist() == mistakes.tolist()
     assert ens.size.tolist() == [min(12, 4 + 2 * int(m)) for m in mistakes]
-    # after learning, every state with U > 0 of a learner that was active at its run's last mistake
-    # holds its greedy interval only if it mutated since; states with U = 0 keep a policy that
-    # need not be greedy -- check the invariant that policy == greedy wherever U == 1 for run 0,
-    # whose last step is a mistake below.
+    # right after a mistake, every state with U > 0 of every active learner holds its greedy interval
     ens2 = TbfEnsemble(6, 1, _params())
     xs2, rs2 = _stream(R=1, seed=3)
     rs2[-1] = -1.0
@@ -204,6 +205,7 @@ def test_mistake_grows_the_subset_and_mutates_by_the_rules():
     act = ens2.active[0]
     g = greedy_policy(ens2.q)[0]
     where = (ens2.gate[0] > 0) & act.unsqueeze(1)
+    assert where.any()
     assert torch.equal(ens2.policy[0][where], g[where])
 
 
@@ -255,6 +257,29 @@ def test_frozen_states_are_art_predictions_and_nothing_learns():
     for k, v in ens.state_dict().items():
         if k != "tie_counter":
             assert torch.equal(v, snap[k]), k
+
+
+def test_learns_a_two_situation_task():
+    # Two situations that persist for a while (inputs 0.1 or 0.9); the reward is negative unless
+    # a < -0.6 in the first and a > 0.6 in the second (each safe set is 20 % of the range).
+    # From random policies all 8 ensembles stop making mistakes within 800 steps.
+    R = 8
+    ens = TbfEnsemble(2, R, TbfEnsembleParams(learners=30, subset=10, capacity=8, action_range=(-1.0, 1.0)))
+    g = torch.Generator().manual_seed(0)
+    mask = torch.ones(R, dtype=torch.bool)
+    sit = torch.zeros(R, dtype=torch.long)
+    late = torch.zeros(R)
+    for t in range(1100):
+        sit = torch.where(torch.rand(R, generator=g) < 0.05, 1 - sit, sit)
+        x = torch.stack([torch.where(sit == 0, 0.1, 0.9), torch.full((R,), 0.5)], 1) + 0.01 * torch.rand(R, 2, generator=g)
+        s = ens.observe(x, mask)
+        a, seg = ens.act(s, mask)
+        r = -(((sit == 0) & (a > -0.6)) | ((sit == 1) & (a < 0.6))).float()
+        m = ens.record(s, seg, r, mask)
+        if t >= 800:
+            late += m.float()
+    assert late.tolist() == [0.0] * R
+    assert int(ens.mistakes.min()) > 0  # they did have to learn
 
 
 def test_params_validation():

@@ -143,17 +143,16 @@ def test_backward_update_recurring_state_compounds_and_differs_from_literal():
 
 
 def test_backward_update_literal_sees_its_own_updates():
-    # states (0, 1, 0), failed. Literal: record 0's update of Q(0, 0) changes V0 before record 1's
-    # sweep reads it at record 2... record 2 is the failure (x = T) so V0 is not read there either;
-    # use a timed-out episode so record 2 starts the sweep at V(s_2) = V(0).
+    # states (0, 1, 0), timed out (so the sweep starts at V(s_2) = V(0)). The one sweep uses
+    # V0 = 2 s for every record: x2 = 2, x1 = .5 (2.3) + .5 V1 = 1.65, x0 = .5 (1.95) + .5 V0 = 1.975.
+    # The literal loop updates record 0 (state 0) first, so its later sweeps read a changed V0:
+    # the tables differ, slightly.
     V, q = _episode_table()
     q_lit = q.clone()
     args = (torch.tensor([[0, 1, 0]]), torch.tensor([[0, 0, 1]]), torch.tensor([3]), torch.tensor([False]))
-    backward_update_(q, *args, beta=0.25, lam=0.5, period=T)
+    x = backward_update_(q, *args, beta=0.25, lam=0.5, period=T)
+    assert x[0].tolist() == pytest.approx([1.975, 1.65, 2.0], abs=1e-12)
     backward_update_literal_(q_lit, *args, beta=0.25, lam=0.5, period=T)
-    # one sweep: x2 = V0 = 2, x1 = .5 (2.3) + .5 V1 = 1.65, x0 = .5 (1.95) + .5 V0 = 1.975 -> Q(0,0) rises
-    # toward -exp(-1.975/15) from -exp(-2/15): a smaller V0 afterwards. Literal sweeps 1 and 2 read
-    # the updated V0, so the tables differ (slightly).
     assert not torch.allclose(q, q_lit, atol=1e-9)
     assert torch.allclose(q, q_lit, atol=1e-2)
 

@@ -7,11 +7,14 @@ simulator, backs the robot up after each mistake, times learning, logs, checkpoi
 evaluates the frozen ensembles (``fuzzyrl eval RUN --map p4_room_unseen``).
 
 Per step and run: scale the laser (177 beams) and the 16 sonars by eq 18 or 19, vote an angular
-velocity, drive at a constant 15.24 cm/s for T = 0.3 s; the reward is negative outside the
-wall-distance band (or on a contact). After a mistake the robot retraces its path backwards
-until the reward is no longer negative, then goes on. A run has learned after ``learned_minutes``
-of driving without a mistake; its learning time is the simulated time up to the start of that
-stretch (backing up included).
+velocity, drive at a constant 15.24 cm/s for T = 0.3 s; the reward is -1 when the nearest wall on
+the right or ahead is outside the distance band (or on a contact), else 0. After a mistake the
+robot backs up along its path (:class:`Driver`) to where the reward was not negative, then goes
+on. A run has learned after ``learned_minutes`` of driving without a mistake; its learning time
+is the simulated time up to the start of that stretch (backing up included).
+
+Choices where P4 is silent are marked (choice) in :class:`Config` and explained in
+:mod:`fuzzyrl.ensemble`.
 """
 
 from __future__ import annotations
@@ -49,8 +52,8 @@ class Config:
     """N, learners per ensemble (choice)"""
     subset: int = 20
     """initial voting subset M < N (choice)"""
-    grow: int = 1
-    """learners added to the subset after each mistake (choice)"""
+    grow: int = 5
+    """learners added to the subset after each mistake (choice; P4: "some")"""
     intervals: int = 5
     """action intervals per learner (choice)"""
     omega_range: list[float] = field(default_factory=lambda: [-0.8, 0.8])
@@ -69,20 +72,20 @@ class Config:
     """records per episode before an update without a failure (choice)"""
     gate: bool = True
     """U gate in the vote (experiment 3 switches it off)"""
-    gate_near: int = 5
-    """records just before a failure whose voters get U increased (choice)"""
+    gate_near: int = 10
+    """records just before a failure whose voters get U increased: the stretch backed up over (choice)"""
     gate_far: int = 20
     """records from an episode's end beyond which voters get U decreased (choice)"""
     gate_up: float = 1.0
     """U increase (1 = binary U)"""
-    gate_down: float = 1.0
-    """U decrease"""
+    gate_down: float = 0.5
+    """U decrease (choice)"""
     speed: float = 0.1524
     """constant linear speed (m/s)"""
-    band: list[float] = field(default_factory=lambda: [0.35, 0.75])
-    """allowed wall distance from the laser (m) (choice)"""
-    sector_deg: list[float] = field(default_factory=lambda: [-90.0, -60.0])
-    """body angles of the laser beams measuring the wall distance (degrees) (choice)"""
+    band: list[float] = field(default_factory=lambda: [0.3, 1.0])
+    """allowed distance (m) from the laser to the nearest wall on the right or ahead (choice)"""
+    sector_deg: list[float] = field(default_factory=lambda: [-90.0, 0.0])
+    """body angles of the laser beams that measure that distance: right to straight ahead (choice)"""
     contact_is_mistake: bool = True
     """a contact also gives a negative reward"""
     backup_steps: int = 10
@@ -90,7 +93,7 @@ class Config:
     reward non-negative) (choice)"""
     learned_minutes: float = 10.0
     """minutes without a mistake that count as learned"""
-    max_minutes: float = 60.0
+    max_minutes: float = 90.0
     """simulated-time budget per run (minutes)"""
     noise: bool = True
     """sensor and motion noise"""
@@ -102,6 +105,8 @@ class Config:
     """length of a frozen evaluation (minutes)"""
     eval_maps: list[str] = field(default_factory=list)
     """maps to evaluate the frozen ensembles on after training (experiment 4)"""
+    plots: bool = True
+    """write the PNG plots at the end of training"""
     log_every: int = 100
     """steps between metrics rows"""
     checkpoint_every: int = 2000
@@ -118,6 +123,7 @@ class Config:
         check_range("learners", self.learners, 2)
         check_range("subset", self.subset, 1, self.learners)
         check_range("intervals", self.intervals, 2)
+        check_range("grow", self.grow, 0, self.learners)
         check_range("speed", self.speed, 0.0, 1.2, low_open=True)
         check_range("backup_steps", self.backup_steps, 1, 255)
         check_range("learned_minutes", self.learned_minutes, 0.0, low_open=True)
@@ -228,6 +234,7 @@ def train(config: Config, run: RunDir) -> dict:
     need = int(round(config.learned_minutes * 60 / T))
     K = min(config.trajectory_runs, R)
     traj = torch.zeros(steps, K, 3)
+    traj_mistake = torch.zeros(steps, K, dtype=torch.bool)
     curves = {"mistakes": [], "categories": [], "subset": []}  # per-run values at each log row
     start = 0
     ck = run.checkpoint_path()
@@ -237,7 +244,9 @@ def train(config: Config, run: RunDir) -> dict:
         drv.load_state_dict(state["driver"])
         for name, value in state["sim"].items():
             getattr(sim.state, name).copy_(value)
-        start, traj, curves = state["step"], state["trajectory"], state["curves"]
+        start, curves = state["step"], state["curves"]
+        n = min(steps, state["trajectory"].shape[0])  # the budget may have been raised since
+        traj[:n], traj_mistake[:n] = state["trajectory"][:n], state["trajectory_mistake"][:n]
         print(f"resumed from step {start}")
     metrics = run.metrics()
     track = sim.model.robot.wheel_track
@@ -252,8 +261,9 @@ def train(config: Config, run: RunDir) -> dict:
         sim.step(wheels(omega, config.speed, track), mask=deciding)
         r = reward(sim, task, config)
         mistake = learner.record(states, seg, r, deciding)
+        traj[t] = sim.state.pose[:K]  # the pose reached (before any backing up)
+        traj_mistake[t] = mistake[:K]
         drv.after_step(t, mistake, deciding, alive, sim, config)
-        traj[t] = sim.state.pose[:K]
         learned = alive & (drv.clean >= need)
         drv.learned_step = torch.where(learned, torch.full_like(drv.learned_step, t + 1), drv.learned_step)
         all_done = bool((drv.learned_step >= 0).all())
@@ -270,15 +280,16 @@ def train(config: Config, run: RunDir) -> dict:
             metrics.write(row)
             bar.set_postfix(learned=f"{row['learned']:.2f}", mistakes=f"{row['mistakes_mean']:.0f}")
         if (t + 1) % config.checkpoint_every == 0:
-            _checkpoint(run, learner, drv, sim, t + 1, traj, curves)
+            _checkpoint(run, learner, drv, sim, t + 1, traj, traj_mistake, curves)
         if all_done:
             break
     bar.close()
-    _checkpoint(run, learner, drv, sim, t + 1, traj, curves)
+    _checkpoint(run, learner, drv, sim, t + 1, traj, traj_mistake, curves)
     summary = summarize(config, learner, drv, t + 1)
     atomic_write_text(run.path / "results.json", json.dumps(summary, indent=1))
     atomic_write_text(run.path / "results.md", results_table(config, summary))
-    plot_learning(run, config, sim, drv, traj, curves, summary)
+    if config.plots:
+        plot_learning(run, config, sim, drv, traj[: t + 1], traj_mistake[: t + 1], curves, summary)
     if config.eval_maps:
         summary["evaluation"] = {m: evaluate(run, config, map=m) for m in config.eval_maps}
         atomic_write_text(run.path / "results.json", json.dumps(summary, indent=1))
@@ -286,11 +297,11 @@ def train(config: Config, run: RunDir) -> dict:
     return {k: v for k, v in summary.items() if k != "per_run"}
 
 
-def _checkpoint(run, learner, drv, sim, step, traj, curves) -> None:
+def _checkpoint(run, learner, drv, sim, step, traj, traj_mistake, curves) -> None:
     save_checkpoint(run.checkpoint_path(), {
         "step": step, "learner": learner.state_dict(), "driver": drv.state_dict(),
         "sim": {n: getattr(sim.state, n) for n in sim.state.tensor_fields()},
-        "trajectory": traj, "curves": curves,
+        "trajectory": traj, "trajectory_mistake": traj_mistake, "curves": curves,
     })
 
 
@@ -315,6 +326,9 @@ def summarize(config: Config, learner: TbfEnsemble, drv: Driver, steps: int) -> 
         "map": config.map, "scaling": config.scaling, "rho": config.rho, "gate": config.gate, "runs": config.runs,
         "steps": steps, "budget_minutes": config.max_minutes, "learned": int(learned.sum()),
         "learning_minutes": _stats([p["learning_minutes"] for p in per_run if p["learned"]]),
+        # runs that did not learn counted at the budget: a lower bound on the mean learning time
+        "learning_minutes_censored": _stats([p["learning_minutes"] if p["learned"] else config.max_minutes
+                                             for p in per_run]),
         "mistakes_to_learn": _stats([p["mistakes"] for p in per_run if p["learned"]]),
         "paper": dict(zip(("mean", "sd"), PAPER.get(config.scaling, (None, None)))),
         "params": asdict(config.params()), "per_run": per_run,
@@ -334,16 +348,18 @@ def results_table(config: Config, summary: dict) -> str:
              "| quantity | fuzzyrl mean ± sd (n) | P4 |", "|---|---|---|",
              f"| learning time [simulated min] | {_fmt(summary['learning_minutes'])} | "
              f"{f'{mean} ± {sd} (n=30)' if mean and config.gate else '-'} |",
+             f"| learning time, unlearned runs counted at the budget | {_fmt(summary['learning_minutes_censored'])} | - |",
              f"| mistakes before learning | {_fmt(summary['mistakes_to_learn'])} | - |", ""]
     for m, ev in summary.get("evaluation", {}).items():
         lines += [f"Frozen ensembles on {m} ({ev['minutes']:g} min each): {ev['clean_runs']} of {ev['runs']} runs "
-                  f"without a mistake; mistakes per 10 min {_fmt(ev['mistakes_per_10min'])}; "
+                  f"without a mistake ({ev['clean_learned_runs']} of the {ev['learned_runs']} that had learned); "
+                  f"mistakes per 10 min {_fmt(ev['mistakes_per_10min'])}; "
                   f"minutes to the first mistake {_fmt(ev['minutes_to_first_mistake'])} (runs with one).", ""]
     return "\n".join(lines)
 
 
 # ---------------------------------------------------------------------------------- plots
-def plot_learning(run: RunDir, config: Config, sim, drv: Driver, traj, curves, summary: dict) -> None:
+def plot_learning(run: RunDir, config: Config, sim, drv: Driver, traj, traj_mistake, curves, summary: dict) -> None:
     from fuzzyrl.plots import _pyplot, save_curves, save_figure
 
     plt = _pyplot()
@@ -371,10 +387,21 @@ def plot_learning(run: RunDir, config: Config, sim, drv: Driver, traj, curves, s
         save_curves(run.plot_path("categories.png"),
                     {"ART states per active learner (mean over runs)": (x, cats.mean(1).tolist())}, "simulated minutes",
                     "categories", band={"ART states per active learner (mean over runs)": (
-                        (cats.mean(1) - cats.std(1)).tolist(), (cats.mean(1) + cats.std(1)).tolist())})
+                        (cats.mean(1) - cats.std(1, correction=0)).tolist(), (cats.mean(1) + cats.std(1, correction=0)).tolist())})
         save_curves(run.plot_path("subset.png"), {"voting subset size (mean over runs)": (
             x, torch.stack(curves["subset"]).float().mean(1).tolist())}, "simulated minutes", "learners")
     K = traj.shape[1]
+    from fuzzyrl.envs.wheeled.render import draw_map
+
+    fig, ax = plt.subplots(figsize=(7, 6))  # where the mistakes happen, first run's whole path
+    draw_map(ax, sim.model.maps[0])
+    ax.plot(traj[:, 0, 0].numpy(), traj[:, 0, 1].numpy(), lw=0.5, color="tab:blue", label=f"run {config.first_run} path")
+    m = traj_mistake
+    for k in range(K):
+        ax.plot(traj[m[:, k], k, 0].numpy(), traj[m[:, k], k, 1].numpy(), "x", ms=3, label=f"run {config.first_run + k} mistakes")
+    ax.legend(fontsize=7, loc="upper right")
+    ax.set_title("paths while learning and mistake positions")
+    save_figure(fig, run.plot_path("mistakes_map.png"))
     need = int(round(config.learned_minutes * 60 / 0.3))
     done = [i for i in range(K) if drv.learned_step[i] >= 0]
     if done:  # P4 fig 7: the last laps (the certifying 10 minutes) of the first learned runs
@@ -394,6 +421,7 @@ def evaluate(run: RunDir, config: Config, map: str | None = None) -> dict:
                           device=config.device)
     learner.load_state_dict(state["learner"])
     learner.freeze()
+    learned = state["driver"]["learned_step"] >= 0
     drv = Driver(config.runs)
     steps = int(round(config.eval_minutes * 60 / 0.3))
     first = torch.full((config.runs,), -1, dtype=torch.long)
@@ -415,7 +443,8 @@ def evaluate(run: RunDir, config: Config, map: str | None = None) -> dict:
         traj[t] = sim.state.pose[:K]
     per10 = (mistakes.double() * 10 / config.eval_minutes).tolist()
     result = {"map": map_name, "runs": config.runs, "minutes": config.eval_minutes,
-              "clean_runs": int((mistakes == 0).sum()), "mistakes_per_10min": _stats(per10),
+              "clean_runs": int((mistakes == 0).sum()), "learned_runs": int(learned.sum()),
+              "clean_learned_runs": int(((mistakes == 0) & learned).sum()), "mistakes_per_10min": _stats(per10),
               "minutes_to_first_mistake": _stats([float(f) * 0.3 / 60 for f in first.tolist() if f >= 0]),
               "per_run_mistakes": mistakes.tolist()}
     tag = map_name.replace("/", "_").replace(".json", "")

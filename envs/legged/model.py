@@ -115,10 +115,10 @@ class SoccerModel:
     """
 
     def __init__(self, config: SoccerConfig, device: torch.device | str = "cpu"):
-        from ..warp_util import view
+        from ..warp_util import torch_device, view
 
         self.config = config
-        self.device = torch.device(device)
+        self.device = torch_device(device)
         dev = self.device
         self.step_table = torch.tensor(config.robot.step_table, dtype=torch.float32, device=dev)
         self.segments = field_segments(config).to(dev)

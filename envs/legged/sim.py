@@ -60,7 +60,7 @@ class SoccerSim:
     ):
         import warp as wp
 
-        from ..warp_util import init, view, warp_device
+        from ..warp_util import init, torch_device, view, warp_device
         from . import kernels, kernels_behaviour, kernels_reset
 
         init()
@@ -72,7 +72,7 @@ class SoccerSim:
         self._kr = kernels_reset
         # a private copy: the kernels' parameters are packed from it once
         self.config = copy.deepcopy(config) if config is not None else SoccerConfig()
-        self.device = torch.device(device)
+        self.device = torch_device(device)
         self._wp_device = warp_device(self.device)
         self._stream = None
         if self.device.type == "cuda":

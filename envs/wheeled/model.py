@@ -22,7 +22,7 @@ import numpy as np
 import torch
 import warp as wp
 
-from ..warp_util import init, view, warp_device
+from ..warp_util import init, torch_device, view, warp_device
 from .kernels import SKIN, normal_table, padded_rays, ray_clusters
 from .maps import Map, get_map
 from .robot import RobotConfig, SensorLayout, p1_robot, p1_sonar_layout, p4_layout, p4_robot
@@ -87,7 +87,7 @@ class Model:
         self.dt = float(dt)
         self.noise = bool(noise)
         self.cull = bool(cull)
-        self.device = torch.device(device)
+        self.device = torch_device(device)
         self.wp_device = warp_device(self.device)
         dev = self.device
         M = len(self.maps)

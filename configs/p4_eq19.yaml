@@ -1,0 +1,9 @@
+# P4 experiment 2: 30 runs, eq 19 input scaling, vigilance in [0.80, 0.92] (P4: 6.61 +- 4.45 min),
+# then the frozen ensembles in the training room and in the unseen room (experiment 4).
+trainer: ensemble_tbf
+map: p4_room
+runs: 30
+scaling: eq19
+rho: [0.80, 0.92]
+eval_maps: [p4_room, p4_room_unseen]
+threads: 1

@@ -1,0 +1,9 @@
+# P4 experiment 3: experiment 1 without the U gate in the vote (U still decides where policies
+# mutate). P4: learning is slower without it (no figure given).
+trainer: ensemble_tbf
+map: p4_room
+runs: 30
+scaling: eq18
+rho: [0.86, 0.92]
+gate: false
+threads: 1

@@ -1,0 +1,97 @@
+"""P4 end to end (trainers/ensemble_tbf.py): learning in the room, batched == per-run on the
+simulator, resume == uninterrupted, frozen evaluation in the unseen room.
+
+Learning tests (8 runs, P4's room, the configs' settings, noise on):
+
+* fast (default suite): >= 7 of 8 runs (80 %) drive FAST_CLEAN simulated minutes without a mistake
+  within FAST_BUDGET simulated minutes;
+* slow (``-m slow``): >= 7 of 8 runs learn by P4's criterion, 10 minutes without a mistake,
+  within SLOW_BUDGET simulated minutes.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from fuzzyrl.config import load_config
+from fuzzyrl.runs import RunDir, load_checkpoint
+from fuzzyrl.trainers import ensemble_tbf as tbf
+
+CONFIG = Path(__file__).resolve().parents[1] / "configs" / "p4_eq18.yaml"
+FAST_CLEAN, FAST_BUDGET = 3.0, 30.0  # minutes
+SLOW_BUDGET = 90.0
+
+
+def _config(**kw) -> tbf.Config:
+    over = [f"{k}={json.dumps(v) if isinstance(v, list) else v}" for k, v in kw.items()]
+    return load_config(tbf.Config, CONFIG, ["log_every=100000", "checkpoint_every=100000", "plots=false", *over])
+
+
+def _train(tmp_path, name="run", **kw):
+    config = _config(**kw)
+    run = RunDir.create(name, root=tmp_path)
+    return config, run, tbf.train(config, run)
+
+
+def test_learns_fast_version(tmp_path):
+    _, run, summary = _train(tmp_path, runs=8, learned_minutes=FAST_CLEAN, max_minutes=FAST_BUDGET, plots="true")
+    assert summary["learned"] >= 7, summary
+    times = summary["learning_minutes"]
+    assert times["max"] <= FAST_BUDGET
+    assert (run.path / "plots" / "learning_time_hist.png").is_file()
+    assert (run.path / "results.md").read_text().count("learning time") == 1
+
+
+@pytest.mark.slow
+def test_learns_p4_criterion(tmp_path):
+    _, _, summary = _train(tmp_path, runs=8, max_minutes=SLOW_BUDGET)
+    assert summary["learned"] >= 7, summary
+
+
+def test_batched_run_equals_run_alone(tmp_path):
+    # run 2 of a batch of 3 and run 2 alone (first_run=2): the same path, mistakes and tables
+    _, run3, _ = _train(tmp_path, "b3", runs=3, max_minutes=1.0, trajectory_runs=3)
+    _, run1, _ = _train(tmp_path, "b1", runs=1, first_run=2, max_minutes=1.0, trajectory_runs=1)
+    s3, s1 = load_checkpoint(run3.checkpoint_path()), load_checkpoint(run1.checkpoint_path())
+    assert torch.equal(s3["trajectory"][:, 2], s1["trajectory"][:, 0])
+    for key in ("q", "gate", "policy", "mistakes", "art.prototypes", "art.count"):
+        assert torch.equal(s3["learner"][key][2], s1["learner"][key][0]), key
+
+
+def test_resume_equals_uninterrupted(tmp_path):
+    _, full, _ = _train(tmp_path, "full", runs=2, max_minutes=1.0)
+    cut = _config(runs=2, max_minutes=0.5)
+    run = RunDir.create("cut", root=tmp_path)
+    tbf.train(cut, run)  # stops at 100 steps with a checkpoint, as if killed there
+    tbf.train(_config(runs=2, max_minutes=1.0), run)  # resumes from step 100
+    a, b = load_checkpoint(full.checkpoint_path()), load_checkpoint(run.checkpoint_path())
+    assert a["step"] == b["step"] == 200
+    assert torch.equal(a["trajectory"], b["trajectory"])
+    for key, value in a["learner"].items():
+        assert torch.equal(value, b["learner"][key]), key
+
+
+def test_frozen_evaluation_in_unseen_room(tmp_path):
+    config, run, _ = _train(tmp_path, runs=2, max_minutes=2.0)
+    before = load_checkpoint(run.checkpoint_path())["learner"]
+    result = tbf.evaluate(run, _config(runs=2, max_minutes=2.0, eval_minutes=0.5), map="p4_room_unseen")
+    assert result["map"] == "p4_room_unseen" and result["runs"] == 2
+    assert 0 <= result["clean_runs"] <= 2
+    assert (run.path / "plots" / "eval_p4_room_unseen.png").is_file()
+    after = load_checkpoint(run.checkpoint_path())["learner"]
+    assert all(torch.equal(before[k], after[k]) for k in before)  # evaluation never writes the learner
+
+
+def test_config_errors_name_the_key():
+    from fuzzyrl.config import ConfigError
+
+    with pytest.raises(ConfigError, match="scaling"):
+        _config(scaling="eq20")
+    with pytest.raises(ConfigError, match="subset"):
+        _config(learners=10, subset=20)
+    with pytest.raises(ConfigError, match="backup_steps"):
+        _config(backup_steps=0)
