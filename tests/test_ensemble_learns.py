@@ -16,10 +16,10 @@ from pathlib import Path
 
 import pytest
 import torch
+from fuzzyrl.trainers import ensemble_tbf as tbf
 
 from fuzzyrl.config import load_config
 from fuzzyrl.runs import RunDir, load_checkpoint
-from fuzzyrl.trainers import ensemble_tbf as tbf
 
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "p4_eq18.yaml"
 FAST_CLEAN, FAST_BUDGET = 3.0, 30.0  # minutes
