@@ -95,3 +95,40 @@ def test_config_errors_name_the_key():
         _config(learners=10, subset=20)
     with pytest.raises(ConfigError, match="backup_steps"):
         _config(backup_steps=0)
+
+
+class _PoseLog:
+    def __init__(self):
+        self.poses = []
+
+    def set_pose(self, pose, mask):
+        self.poses.append(pose[:, 0].tolist())
+
+
+def _drive(drv, sim, config, poses, fail_last, t0):
+    """Forward steps from ``poses`` (x values), a mistake on the last one if ``fail_last``."""
+    one = torch.ones(1, dtype=torch.bool)
+    for i, x in enumerate(poses):
+        drv.before_step(torch.tensor([[float(x), 0.0, 0.0]]), one)
+        mistake = torch.tensor([fail_last and i == len(poses) - 1])
+        drv.after_step(t0 + i, mistake, one, one, sim, config)
+    t = t0 + len(poses)
+    while bool(drv.backing.any()):  # waits as long as backing up takes
+        drv.after_step(t, torch.zeros(1, dtype=torch.bool), torch.zeros(1, dtype=torch.bool), one, sim, config)
+        t += 1
+    return t
+
+
+@pytest.mark.parametrize("escalate", [0, 2])
+def test_backing_up_pops_the_path_and_escalates_on_repeats(escalate):
+    config, sim = _config(runs=1, backup_steps=10, backup_escalate=escalate), _PoseLog()
+    drv = tbf.Driver(1)
+    t = _drive(drv, sim, config, range(30), True, 0)  # 30 clean steps, then a mistake: back 10 steps
+    assert sim.poses[-1] == [20.0]
+    t = _drive(drv, sim, config, range(100, 105), True, t)  # fails again 5 steps after the restart
+    assert sim.poses[-1] == ([5.0] if escalate else [15.0])  # the path is a stack; escalated: 20 back
+    t = _drive(drv, sim, config, range(200, 203), True, t)
+    assert sim.poses[-1] == ([0.0] if escalate else [8.0])  # escalated: 30 back, capped by the 8 left
+    assert int(drv.repeats[0]) == 2
+    _drive(drv, sim, config, range(300, 340), True, t)  # a long clean stretch resets the escalation
+    assert int(drv.repeats[0]) == 0 and sim.poses[-1] == [330.0]

@@ -91,6 +91,11 @@ class Config:
     backup_steps: int = 10
     """forward steps undone by backing up after a mistake (>= 1; 1 is the least that makes the
     reward non-negative) (choice)"""
+    backup_escalate: int = 0
+    """0: every backup undoes ``backup_steps``; n > 0: a mistake within ``2 backup_steps`` forward
+    steps of the last restart backs up ``backup_steps`` further than the one before, up to n times
+    as far (choice: exact backing returns the robot to the same pose every time, and from a pose
+    where every action fails it would repeat the same failure forever)"""
     learned_minutes: float = 10.0
     """minutes without a mistake that count as learned"""
     max_minutes: float = 90.0
@@ -126,6 +131,7 @@ class Config:
         check_range("grow", self.grow, 0, self.learners)
         check_range("speed", self.speed, 0.0, 1.2, low_open=True)
         check_range("backup_steps", self.backup_steps, 1, 255)
+        check_range("backup_escalate", self.backup_escalate, 0, 25)
         check_range("learned_minutes", self.learned_minutes, 0.0, low_open=True)
         check_range("max_minutes", self.max_minutes, 0.0, low_open=True)
         for name in ("rho", "omega_range", "q_init", "band", "start_jitter", "sector_deg"):
@@ -180,6 +186,7 @@ class Driver:
     is put back along its recorded path to the pose it had ``backup_steps`` forward steps earlier
     (at least to the pose before the failing step, where the reward was not negative) and then
     waits as many steps, the time reversing would take. The path is a stack: a backup pops it.
+    With ``backup_escalate``, repeated mistakes soon after a restart back up further each time.
     """
 
     def __init__(self, R: int, L: int = 256):
@@ -188,6 +195,7 @@ class Driver:
         self.size = torch.zeros(R, dtype=torch.long)
         self.idle = torch.zeros(R, dtype=torch.long)  # steps of backing up left
         self.clean = torch.zeros(R, dtype=torch.long)  # forward steps since the last mistake
+        self.repeats = torch.zeros(R, dtype=torch.long)  # consecutive mistakes soon after a restart
         self.clean_start = torch.zeros(R, dtype=torch.long)  # step the current clean stretch began
         self.learned_step = torch.full((R,), -1, dtype=torch.long)  # step learning was certified
 
@@ -206,9 +214,14 @@ class Driver:
         self.idle -= waited.long()
         resumed = waited & (self.idle == 0)
         self.clean_start = torch.where(resumed, torch.full_like(self.clean_start, t + 1), self.clean_start)
+        soon = self.clean < 2 * config.backup_steps  # forward steps since the last mistake, before this one
         self.clean = torch.where(mistake, torch.zeros_like(self.clean), self.clean + (deciding & ~mistake).long())
         if bool(mistake.any()):
-            k = torch.minimum(torch.full_like(self.size, config.backup_steps), self.size).clamp_min(1)
+            b = config.backup_steps
+            self.repeats = torch.where(mistake, torch.where(soon, self.repeats + 1, torch.zeros_like(self.repeats)),
+                                       self.repeats)
+            reach = b * (1 + self.repeats.clamp_max(config.backup_escalate))
+            k = torch.minimum(reach, self.size).clamp_min(1)
             k = torch.where(mistake, k, torch.zeros_like(k))
             self.head -= k
             self.size -= k
