@@ -264,7 +264,7 @@ def test_learns_a_two_situation_task():
     # a < -0.6 in the first and a > 0.6 in the second (each safe set is 20 % of the range).
     # From random policies all 8 ensembles stop making mistakes within 800 steps.
     R = 8
-    ens = TbfEnsemble(2, R, TbfEnsembleParams(learners=30, subset=10, capacity=8, action_range=(-1.0, 1.0)))
+    ens = TbfEnsemble(2, R, TbfEnsembleParams(learners=30, subset=10, intervals=5, capacity=8, action_range=(-1.0, 1.0)))
     g = torch.Generator().manual_seed(0)
     mask = torch.ones(R, dtype=torch.bool)
     sit = torch.zeros(R, dtype=torch.long)

@@ -1,12 +1,9 @@
 """P4 end to end (trainers/ensemble_tbf.py): learning in the room, batched == per-run on the
 simulator, resume == uninterrupted, frozen evaluation in the unseen room.
 
-Learning tests (8 runs, P4's room, the configs' settings, noise on):
-
-* fast (default suite): >= 7 of 8 runs (80 %) drive FAST_CLEAN simulated minutes without a mistake
-  within FAST_BUDGET simulated minutes;
-* slow (``-m slow``): >= 7 of 8 runs learn by P4's criterion, 10 minutes without a mistake,
-  within SLOW_BUDGET simulated minutes.
+The learning test: 8 runs in P4's room with experiment 1's config (eq 18, noise on); >= 7 of 8
+(80 %) learn by P4's criterion, 10 simulated minutes without a mistake, within BUDGET simulated
+minutes (measured: 8 of 8 with the defaults of 2026-12-13; about 4 min on one core).
 """
 
 from __future__ import annotations
@@ -22,8 +19,7 @@ from fuzzyrl.config import load_config
 from fuzzyrl.runs import RunDir, load_checkpoint
 
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "p4_eq18.yaml"
-FAST_CLEAN, FAST_BUDGET = 3.0, 30.0  # minutes
-SLOW_BUDGET = 90.0
+BUDGET = 90.0  # simulated minutes per run
 
 
 def _config(**kw) -> tbf.Config:
@@ -37,19 +33,12 @@ def _train(tmp_path, name="run", **kw):
     return config, run, tbf.train(config, run)
 
 
-def test_learns_fast_version(tmp_path):
-    _, run, summary = _train(tmp_path, runs=8, learned_minutes=FAST_CLEAN, max_minutes=FAST_BUDGET, plots="true")
-    assert summary["learned"] >= 7, summary
-    times = summary["learning_minutes"]
-    assert times["max"] <= FAST_BUDGET
-    assert (run.path / "plots" / "learning_time_hist.png").is_file()
-    assert (run.path / "results.md").read_text().count("learning time") == 1
-
-
-@pytest.mark.slow
-def test_learns_p4_criterion(tmp_path):
-    _, _, summary = _train(tmp_path, runs=8, max_minutes=SLOW_BUDGET)
-    assert summary["learned"] >= 7, summary
+def test_learns_by_p4_criterion(tmp_path):
+    _, run, summary = _train(tmp_path, runs=8, max_minutes=BUDGET, plots="true")
+    assert summary["learned"] >= 7, summary  # >= 80 % of 8 runs: 10 minutes without a mistake
+    for name in ("learning_time_hist", "cumulative_mistakes", "trajectory_last_laps", "categories"):
+        assert (run.path / "plots" / f"{name}.png").is_file(), name
+    assert (run.path / "results.md").read_text().count("learning time [simulated min]") == 1
 
 
 def test_batched_run_equals_run_alone(tmp_path):

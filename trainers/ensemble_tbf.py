@@ -54,8 +54,8 @@ class Config:
     """initial voting subset M < N (choice)"""
     grow: int = 5
     """learners added to the subset after each mistake (choice; P4: "some")"""
-    intervals: int = 5
-    """action intervals per learner (choice)"""
+    intervals: int = 3
+    """action intervals per learner (choice; see TbfEnsembleParams.intervals)"""
     omega_range: list[float] = field(default_factory=lambda: [-0.8, 0.8])
     """angular velocity range (rad/s), the action space (choice)"""
     capacity: int = 192
@@ -91,7 +91,7 @@ class Config:
     backup_steps: int = 10
     """forward steps undone by backing up after a mistake (>= 1; 1 is the least that makes the
     reward non-negative) (choice)"""
-    backup_escalate: int = 0
+    backup_escalate: int = 5
     """0: every backup undoes ``backup_steps``; n > 0: a mistake within ``2 backup_steps`` forward
     steps of the last restart backs up ``backup_steps`` further than the one before, up to n times
     as far (choice: exact backing returns the robot to the same pose every time, and from a pose
