@@ -3,7 +3,8 @@ simulator, resume == uninterrupted, frozen evaluation in the unseen room.
 
 The learning test: 8 runs in P4's room with experiment 1's config (eq 18, noise on); >= 7 of 8
 (80 %) learn by P4's criterion, 10 simulated minutes without a mistake, within BUDGET simulated
-minutes (measured: 8 of 8 with the defaults of 2026-12-13; about 4 min on one core).
+minutes (measured: 7 of 8 with the defaults of 2026-12-13 -- run 5 had not learned by 90 min --;
+about 4 min on one core; deterministic, as every run is keyed).
 """
 
 from __future__ import annotations
