@@ -233,6 +233,16 @@ def main(argv=None):
                     if pvar == variant and b >= 1000:
                         row[f"x_{pname}"] = (b / dt) / rate
                 add(**row)
+                if impl == "fuzzyrl-kernel" and b == 1:  # the control-loop call: no no_grad, no copy out
+
+                    def step(x=x):
+                        kernel.step(x)
+                        if dev.type == "cuda":
+                            torch.cuda.synchronize()
+
+                    dt = timeit(step, min_time=0.3, max_reps=2000)
+                    add(impl="fuzzyrl-kernel.step", variant=variant, batch=1, samples_per_s=1 / dt,
+                        latency_us=dt * 1e6, max_error=errs["kernel"])
         # population: P = 64 controllers x B = 4096 inputs
         pop = reference_controller(ref_name, batch_shape=(64,)).to(dev)
         pk = ControllerKernel(pop, device=dev)

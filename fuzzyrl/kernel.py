@@ -178,7 +178,8 @@ class ControllerKernel:
             ``defuzz="centroid"`` only ``centroid="exact"``).
         device: torch device for the kernel's buffers (default: the controller's).
 
-    ``__call__(x: [*P, *B, I]) -> [*P, *B, O]`` (float32, no gradients).
+    ``__call__(x: [*P, *B, I]) -> [*P, *B, O]`` (float32, no gradients); :meth:`step` is the
+    same without the copy of the result, for control loops.
     """
 
     def __init__(self, controller: FuzzyController, device: torch.device | str | None = None):
@@ -190,6 +191,7 @@ class ControllerKernel:
         self.controller = controller
         self.device = torch.device(device) if device is not None else controller.default.device
         self._wp_device = warp_device(self.device)
+        self._cuda = self.device.type == "cuda"
         self._launch_cache: dict[int, tuple] = {}
         self.refresh()
 
@@ -320,3 +322,18 @@ class ControllerKernel:
     def __call__(self, x: Tensor) -> Tensor:
         """``x: [*P, *B, I] -> [*P, *B, O]`` (float32, no gradients)."""
         return self._run(x)[0].clone()
+
+    def step(self, x: Tensor) -> Tensor:
+        """The control-loop call: like ``__call__`` but returns the kernel's own output buffer.
+
+        For small batches (<= 64 samples) a shape's first call records the launch; later calls
+        copy ``x`` in and replay it, with no allocation. The returned tensor is overwritten by
+        the next call with the same shape: ``.clone()`` it to keep it.
+        """
+        hit = self._launch_cache.get(x.shape)
+        if hit is None:
+            return self._run(x)[0]
+        xbuf, cmd, out, _ = hit
+        xbuf.copy_(x.detach())
+        cmd.launch(stream=self._stream() if self._cuda else None)
+        return out

@@ -56,6 +56,21 @@ def test_kernel_matches_module(variant):
     assert not bool(fired[0]) and out.item() == 0.0
 
 
+def test_kernel_step_reuses_its_buffer():
+    pytest.importorskip("warp")
+    from fuzzyrl.kernel import ControllerKernel
+
+    flc = reference_controller("mamdani_centroid")
+    kernel = ControllerKernel(flc)
+    _, x = reference_points(torch.float32)
+    first = kernel.step(x[:1])
+    kept = first.clone()
+    second = kernel.step(x[1:2])
+    assert second is first  # the recorded launch's own buffer, overwritten in place
+    assert torch.allclose(kept, flc(x[:1]), atol=2e-6) and torch.allclose(second, flc(x[1:2]), atol=2e-6)
+    assert torch.allclose(kernel.step(x), flc(x), atol=2e-6)  # large batches: a fresh launch
+
+
 def test_kernel_population_and_refresh():
     pytest.importorskip("warp")
     from fuzzyrl.kernel import ControllerKernel
