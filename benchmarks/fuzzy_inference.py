@@ -235,7 +235,7 @@ def main(argv=None):
                 add(**row)
                 if impl == "fuzzyrl-kernel" and b == 1:  # the control-loop call: no no_grad, no copy out
 
-                    def step(x=x):
+                    def step(x=x, kernel=kernel):
                         kernel.step(x)
                         if dev.type == "cuda":
                             torch.cuda.synchronize()
