@@ -257,11 +257,13 @@ def backward_update_(
     count = same.sum(2)
     keep = 1.0 - beta
     contrib = torch.where(valid, beta * keep ** later.to(q.dtype) * target, torch.zeros_like(target))
-    decay = torch.ones(p, k * a, dtype=q.dtype, device=q.device)
-    decay.scatter_(1, idx.clamp_min(0), torch.where(valid, keep ** count.to(q.dtype), torch.ones_like(target)))
-    add = torch.zeros(p, k * a, dtype=q.dtype, device=q.device).scatter_add_(1, idx.clamp_min(0), contrib)
+    # records that do not count go to a spare column k * a, so they touch no real entry
+    slot = torch.where(valid, idx, torch.full_like(idx, k * a))
+    decay = torch.ones(p, k * a + 1, dtype=q.dtype, device=q.device)
+    decay.scatter_(1, slot, torch.where(valid, keep ** count.to(q.dtype), torch.ones_like(target)))
+    add = torch.zeros(p, k * a + 1, dtype=q.dtype, device=q.device).scatter_add_(1, slot, contrib)
     view = flat.view(p, k * a)
-    view.mul_(decay).add_(add)
+    view.mul_(decay[:, :-1]).add_(add[:, :-1])
     return x.reshape(states.shape)
 
 

@@ -176,3 +176,26 @@ def test_backward_update_batched_equals_per_learner_and_mask():
         if mask[i]:
             assert torch.equal(xi[0], xb[i])
     assert torch.equal(qb[2], q[2])  # masked learner untouched
+
+
+def test_backward_update_padded_episodes_equal_sequential_updates():
+    # short episodes (length < H) and inactive records (state -1) must touch no entry; in
+    # particular not (state 0, interval 0), where the padding's indices are clamped to
+    g = torch.Generator().manual_seed(3)
+    P, K, A, H = 16, 3, 3, 12
+    q = -0.95 - 0.05 * torch.rand(P, K, A, generator=g, dtype=torch.float64)
+    states = torch.randint(-1, K, (P, H), generator=g)
+    actions = torch.randint(0, A, (P, H), generator=g)
+    length = torch.randint(0, H, (P,), generator=g)
+    failed = torch.rand(P, generator=g) < 0.5
+    qb = q.clone()
+    x = backward_update_(qb, states, actions, length, failed, beta=0.25, lam=0.5, period=T)
+    ref = q.clone()
+    y = q_from_tbf(x, T)
+    for i in range(P):
+        for j in range(int(length[i])):  # oldest first, one record at a time
+            s, a = int(states[i, j]), int(actions[i, j])
+            if s >= 0:
+                ref[i, s, a] += 0.25 * (y[i, j] - ref[i, s, a])
+    assert torch.allclose(qb, ref, atol=1e-12, rtol=0)
+    assert bool(((qb >= -1) & (qb < 0)).all())
