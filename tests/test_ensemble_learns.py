@@ -61,6 +61,9 @@ def test_resume_equals_uninterrupted(tmp_path):
     a, b = load_checkpoint(full.checkpoint_path()), load_checkpoint(run.checkpoint_path())
     assert a["step"] == b["step"] == 200
     assert torch.equal(a["trajectory"], b["trajectory"])
+    assert torch.equal(a["trajectory_mistake"], b["trajectory_mistake"])
+    for key, value in a["driver"].items():  # backing-up state, incl. the escalation counter
+        assert torch.equal(value, b["driver"][key]), key
     for key, value in a["learner"].items():
         assert torch.equal(value, b["learner"][key]), key
 
@@ -70,7 +73,7 @@ def test_frozen_evaluation_in_unseen_room(tmp_path):
     before = load_checkpoint(run.checkpoint_path())["learner"]
     result = tbf.evaluate(run, _config(runs=2, max_minutes=2.0, eval_minutes=0.5), map="p4_room_unseen")
     assert result["map"] == "p4_room_unseen" and result["runs"] == 2
-    assert 0 <= result["clean_runs"] <= 2
+    assert result["clean_runs"] == sum(m == 0 for m in result["per_run_mistakes"])
     assert (run.path / "plots" / "eval_p4_room_unseen.png").is_file()
     after = load_checkpoint(run.checkpoint_path())["learner"]
     assert all(torch.equal(before[k], after[k]) for k in before)  # evaluation never writes the learner
@@ -85,6 +88,8 @@ def test_config_errors_name_the_key():
         _config(learners=10, subset=20)
     with pytest.raises(ConfigError, match="backup_steps"):
         _config(backup_steps=0)
+    with pytest.raises(ConfigError, match="backup_escalate"):
+        _config(backup_steps=50, backup_escalate=5)  # 300 steps back: more than the path keeps
 
 
 class _PoseLog:

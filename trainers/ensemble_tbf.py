@@ -25,10 +25,11 @@ from dataclasses import asdict, dataclass, field
 import torch
 from tqdm import tqdm
 
-from fuzzyrl.config import check_choice, check_range
+from fuzzyrl.config import ConfigError, check_choice, check_range
 from fuzzyrl.ensemble import SCALINGS, TbfEnsemble, TbfEnsembleParams, scale_inputs
 from fuzzyrl.runs import RunDir, atomic_write_text, load_checkpoint, save_checkpoint
 
+PATH_STEPS = 256  # forward poses the driver keeps for backing up
 PAPER = {"eq18": (14.55, 8.8), "eq19": (6.61, 4.45)}  # P4: learning time, minutes (mean, sd), n = 30
 
 
@@ -93,8 +94,8 @@ class Config:
     reward non-negative) (choice)"""
     backup_escalate: int = 5
     """0: every backup undoes ``backup_steps``; n > 0: a mistake within ``2 backup_steps`` forward
-    steps of the last restart backs up ``backup_steps`` further than the one before, up to n times
-    as far (choice: exact backing returns the robot to the same pose every time, and from a pose
+    steps of the last restart backs up ``backup_steps`` further than the one before, at most
+    ``(1 + n) backup_steps`` (choice: exact backing returns the robot to the same pose every time, and from a pose
     where every action fails it would repeat the same failure forever)"""
     learned_minutes: float = 10.0
     """minutes without a mistake that count as learned"""
@@ -132,6 +133,9 @@ class Config:
         check_range("speed", self.speed, 0.0, 1.2, low_open=True)
         check_range("backup_steps", self.backup_steps, 1, 255)
         check_range("backup_escalate", self.backup_escalate, 0, 25)
+        if self.backup_steps * (1 + self.backup_escalate) > PATH_STEPS:
+            raise ConfigError(f"backup_steps * (1 + backup_escalate) = {self.backup_steps * (1 + self.backup_escalate)}"
+                             f" exceeds the {PATH_STEPS} recorded path steps")
         check_range("learned_minutes", self.learned_minutes, 0.0, low_open=True)
         check_range("max_minutes", self.max_minutes, 0.0, low_open=True)
         for name in ("rho", "omega_range", "q_init", "band", "start_jitter", "sector_deg"):
@@ -189,15 +193,15 @@ class Driver:
     With ``backup_escalate``, repeated mistakes soon after a restart back up further each time.
     """
 
-    def __init__(self, R: int, L: int = 256):
-        self.path = torch.zeros(R, L, 3)  # pose before each forward step (ring storage)
-        self.head = torch.zeros(R, dtype=torch.long)
-        self.size = torch.zeros(R, dtype=torch.long)
-        self.idle = torch.zeros(R, dtype=torch.long)  # steps of backing up left
-        self.clean = torch.zeros(R, dtype=torch.long)  # forward steps since the last mistake
-        self.repeats = torch.zeros(R, dtype=torch.long)  # consecutive mistakes soon after a restart
-        self.clean_start = torch.zeros(R, dtype=torch.long)  # step the current clean stretch began
-        self.learned_step = torch.full((R,), -1, dtype=torch.long)  # step learning was certified
+    def __init__(self, R: int, L: int = PATH_STEPS, device: str | torch.device = "cpu"):
+        self.path = torch.zeros(R, L, 3, device=device)  # pose before each forward step (ring storage)
+        self.head = torch.zeros(R, dtype=torch.long, device=device)
+        self.size = torch.zeros(R, dtype=torch.long, device=device)
+        self.idle = torch.zeros(R, dtype=torch.long, device=device)  # steps of backing up left
+        self.clean = torch.zeros(R, dtype=torch.long, device=device)  # forward steps since the last mistake
+        self.repeats = torch.zeros(R, dtype=torch.long, device=device)  # consecutive mistakes soon after a restart
+        self.clean_start = torch.zeros(R, dtype=torch.long, device=device)  # step the current clean stretch began
+        self.learned_step = torch.full((R,), -1, dtype=torch.long, device=device)  # step learning was certified
 
     @property
     def backing(self) -> torch.Tensor:
@@ -225,7 +229,7 @@ class Driver:
             k = torch.where(mistake, k, torch.zeros_like(k))
             self.head -= k
             self.size -= k
-            pose = self.path[torch.arange(len(k)), self.head % self.path.shape[1]]
+            pose = self.path[torch.arange(len(k), device=k.device), self.head % self.path.shape[1]]
             sim.set_pose(pose[mistake], mistake)
             self.idle = torch.where(mistake, k, self.idle)
 
@@ -242,7 +246,7 @@ def train(config: Config, run: RunDir) -> dict:
     R, T = config.runs, 0.3
     sim, task = make_world(config, config.map)
     learner = TbfEnsemble(193, R, config.params(), seed=config.seed, first_run=config.first_run, device=config.device)
-    drv = Driver(R)
+    drv = Driver(R, device=config.device)
     steps = int(round(config.max_minutes * 60 / T))
     need = int(round(config.learned_minutes * 60 / T))
     K = min(config.trajectory_runs, R)
@@ -435,7 +439,7 @@ def evaluate(run: RunDir, config: Config, map: str | None = None) -> dict:
     learner.load_state_dict(state["learner"])
     learner.freeze()
     learned = state["driver"]["learned_step"] >= 0
-    drv = Driver(config.runs)
+    drv = Driver(config.runs, device=config.device)
     steps = int(round(config.eval_minutes * 60 / 0.3))
     first = torch.full((config.runs,), -1, dtype=torch.long)
     K = min(config.trajectory_runs, config.runs)
