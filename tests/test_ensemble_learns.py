@@ -1,10 +1,11 @@
 """P4 end to end (trainers/ensemble_tbf.py): learning in the room, batched == per-run on the
 simulator, resume == uninterrupted, frozen evaluation in the unseen room.
 
-The learning test: 8 runs in P4's room with experiment 1's config (eq 18, noise on); >= 7 of 8
+The learning test: 8 runs in P4's room with experiment 2's config (eq 19, noise on); >= 7 of 8
 (80 %) learn by P4's criterion, 10 simulated minutes without a mistake, within BUDGET simulated
-minutes (measured: 7 of 8 with the defaults of 2026-12-13 -- run 5 had not learned by 90 min --;
-about 4 min on one core; deterministic, as every run is keyed).
+minutes (measured 2026-12-13: 8 of 8, runs 0-7 of experiment 2; with eq 18 only 2 of these 8
+learn within 90 minutes, see the README). About 4 min on one core; deterministic, as every run
+is keyed.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from fuzzyrl.trainers import ensemble_tbf as tbf
 from fuzzyrl.config import load_config
 from fuzzyrl.runs import RunDir, load_checkpoint
 
-CONFIG = Path(__file__).resolve().parents[1] / "configs" / "p4_eq18.yaml"
+CONFIG = Path(__file__).resolve().parents[1] / "configs" / "p4_eq19.yaml"
 BUDGET = 90.0  # simulated minutes per run
 
 
