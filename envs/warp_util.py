@@ -44,9 +44,9 @@ def torch_device(device: torch.device | str) -> torch.device:
 
 def warp_device(device: torch.device | str) -> str:
     """Warp's device name for a torch device (``"cpu"`` or ``"cuda:<index>"``)."""
-    device = torch.device(device)
+    device = torch_device(device)
     if device.type == "cuda":
-        return f"cuda:{device.index if device.index is not None else torch.cuda.current_device()}"
+        return f"cuda:{device.index}"
     if device.type != "cpu":
         raise ValueError(f"device: {device} is not supported by the Warp simulators (cpu or cuda)")
     return "cpu"

@@ -485,12 +485,13 @@ class TbfEnsemble(nn.Module):
         plain = valid.to(self.q.dtype)
         u = KeyedRNG(4 * self.seed + 3, self._run_ids, self.tie_counter).uniform((self.widths.shape[1],), mask)
         self.tie_counter.add_(mask.long())
+        plain_votes = vote_counts(choice, self.seg_interval, plain)
         if self.params.gate:  # eq 15; ties (e.g. every vote discarded) go to the ungated count
             weight = plain * (1.0 - self.gate.gather(2, s).squeeze(-1))
             votes = vote_counts(choice, self.seg_interval, weight)
-            seg = select_segment(votes, self.widths, u, secondary=vote_counts(choice, self.seg_interval, plain))
+            seg = select_segment(votes, self.widths, u, secondary=plain_votes)
         else:
-            seg = select_segment(vote_counts(choice, self.seg_interval, plain), self.widths, u)
+            seg = select_segment(plain_votes, self.widths, u)
         self._choice = choice
         return self.mids.gather(1, seg.unsqueeze(1)).squeeze(1), seg
 

@@ -157,14 +157,21 @@ def test_backward_update_literal_sees_its_own_updates():
     assert torch.allclose(q, q_lit, atol=1e-2)
 
 
-def test_backward_update_batched_equals_per_learner_and_mask():
-    g = torch.Generator().manual_seed(1)
-    P, K, A, H = 6, 4, 3, 8
+def _random_episodes(seed, P, K, A, H, max_length):
+    """Random tables ``q [P, K, A]`` and episodes (states with -1 for inactive records, lengths
+    in ``[0, max_length]``, failure flags)."""
+    g = torch.Generator().manual_seed(seed)
     q = -0.95 - 0.05 * torch.rand(P, K, A, generator=g, dtype=torch.float64)
     states = torch.randint(-1, K, (P, H), generator=g)
     actions = torch.randint(0, A, (P, H), generator=g)
-    length = torch.randint(0, H + 1, (P,), generator=g)
+    length = torch.randint(0, max_length + 1, (P,), generator=g)
     failed = torch.rand(P, generator=g) < 0.5
+    return q, states, actions, length, failed
+
+
+def test_backward_update_batched_equals_per_learner_and_mask():
+    P = 6
+    q, states, actions, length, failed = _random_episodes(1, P, 4, 3, 8, max_length=8)
     mask = torch.tensor([True, True, False, True, True, True])
     qb = q.clone()
     xb = backward_update_(qb, states, actions, length, failed, beta=0.25, lam=0.5, period=T, mask=mask)
@@ -181,13 +188,8 @@ def test_backward_update_batched_equals_per_learner_and_mask():
 def test_backward_update_padded_episodes_equal_sequential_updates():
     # short episodes (length < H) and inactive records (state -1) must touch no entry; in
     # particular not (state 0, interval 0), where the padding's indices are clamped to
-    g = torch.Generator().manual_seed(3)
-    P, K, A, H = 16, 3, 3, 12
-    q = -0.95 - 0.05 * torch.rand(P, K, A, generator=g, dtype=torch.float64)
-    states = torch.randint(-1, K, (P, H), generator=g)
-    actions = torch.randint(0, A, (P, H), generator=g)
-    length = torch.randint(0, H, (P,), generator=g)
-    failed = torch.rand(P, generator=g) < 0.5
+    P = 16
+    q, states, actions, length, failed = _random_episodes(3, P, 3, 3, 12, max_length=11)
     qb = q.clone()
     x = backward_update_(qb, states, actions, length, failed, beta=0.25, lam=0.5, period=T)
     ref = q.clone()
