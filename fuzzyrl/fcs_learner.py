@@ -28,7 +28,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
-from . import evolution as ga
+from . import ga
 from . import fcs
 from .hierarchy import P1_BEHAVIOURS, HierarchicalController
 from .rng import KeyedRNG

@@ -5,7 +5,7 @@ import importlib
 
 import pytest
 
-MODULES = ["membership", "rules", "inference", "controller", "config", "rng", "io", "hierarchy", "fcs", "evolution"]
+MODULES = ["membership", "rules", "inference", "controller", "config", "rng", "io", "hierarchy", "fcs", "ga"]
 
 
 @pytest.mark.parametrize("name", MODULES)

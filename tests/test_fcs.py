@@ -5,7 +5,7 @@ import math
 import pytest
 import torch
 
-from fuzzyrl import evolution as ga
+from fuzzyrl import ga
 from fuzzyrl import fcs
 from fuzzyrl.rng import KeyedRNG
 
