@@ -1,0 +1,658 @@
+"""Tabular TD learning for P independent learners at once: Q-learning, Q(lambda), fuzzy Q.
+
+Every learner p owns a Q-table ``q[p]`` of S states by A actions (and, for Q(lambda), a trace
+table ``e[p]`` of the same shape); one call updates all P learners with one transition each,
+with gather/scatter and masks, no Python loop over learners, states or actions. The functions
+are pure (new tensors out unless ``inplace=True``); :class:`TabularQ` only owns the ``q``/``e``
+buffers and calls them. TensorDict policies over a :class:`TabularQ` are in
+:mod:`fuzzyrl.policies` (TorchRL is not imported here).
+
+Shapes: ``q, e: [P, S, A]``; ``s, a, s_next: [P]`` long; ``r: [P]`` float; ``done: [P]`` bool.
+``alpha``, ``gamma``, ``lam`` are floats or ``[P]`` tensors (a hyper-parameter per learner).
+
+Semi-Markov decisions (temporally extended actions). A decision taken in ``s`` may last k >= 1
+ticks (P2: until the feature state changes). The update happens when it ends, with
+
+    R = r_1 + gamma r_2 + ... + gamma^(k-1) r_k      (reward discounted *within* the decision;
+                                                      :func:`smdp_accumulate` builds it per tick)
+    delta = R + gamma^k max_b Q(s_next, b) - Q(s, a)  (no bootstrap where ``done``)
+
+and, for Q(lambda), the traces decay by ``gamma^k lam`` after the update: gamma^k is the true
+discount between the two decision points, lam is applied once per *decision* (a per-tick lam^k
+would wipe the traces of long behaviours). With k = 1 everything is the ordinary one-step form.
+
+Q(lambda) with replacing traces, per decision (``done`` = terminal, ``truncated`` = time limit):
+
+    e(s, a) = 1                                  (replacing; other pairs keep their trace)
+    Q += alpha delta e                           (all pairs)
+    e *= gamma^k lam;  e = 0 where done or truncated
+
+That is the *naive* (uncut) Q(lambda) that P2 states and MushroomRL's ``QLambda``
+implements. Watkins' Q(lambda) is the option ``greedy_taken``: where the action ``a`` being
+updated was not greedy when chosen, the traces of all earlier pairs are cut (set to 0) before
+``e(s, a) = 1``, so a TD error never flows back across an exploratory action.
+
+>>> q = torch.zeros(2, 3, 2)                 # P=2 learners, S=3 states, A=2 actions
+>>> e = torch.zeros_like(q)
+>>> s, a, s1 = torch.tensor([0, 1]), torch.tensor([1, 0]), torch.tensor([1, 2])
+>>> r, done = torch.tensor([0.0, 1.0]), torch.tensor([False, True])
+>>> q, e = q_lambda_update(q, e, s, a, r, s1, done, alpha=0.5, gamma=0.9, lam=0.8)
+>>> q[1]                                     # learner 1: Q(1, 0) += 0.5 * (1 - 0)
+tensor([[0.0000, 0.0000],
+        [0.5000, 0.0000],
+        [0.0000, 0.0000]])
+>>> e[0, 0]                                  # learner 0: trace 1, decayed by gamma lam = 0.72
+tensor([0.0000, 0.7200])
+>>> e[1].abs().sum()                         # learner 1's episode ended: traces cleared
+tensor(0.)
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+__all__ = [
+    "TabularQ",
+    "epsilon_greedy",
+    "fuzzy_q_update",
+    "fuzzy_q_value",
+    "greedy",
+    "is_greedy",
+    "q_lambda_update",
+    "q_learning_replay",
+    "q_learning_update",
+    "smdp_accumulate",
+    "td_error",
+]
+
+Scalar = float | Tensor
+
+
+# --------------------------------------------------------------------------- validation
+
+
+def _shape(x: Tensor) -> list[int]:
+    return list(x.shape)
+
+
+def _check_table(name: str, q: Tensor) -> None:
+    if not isinstance(q, Tensor) or q.dim() != 3 or not q.is_floating_point():
+        got = _shape(q) if isinstance(q, Tensor) else type(q).__name__
+        raise ValueError(f"{name} must be a floating [P, S, A] tensor, got {got}")
+
+
+def _check_vec(name: str, x, shape: list[int], kind: str) -> None:
+    """``kind``: 'index' (integer), 'float' or 'bool'."""
+    if not isinstance(x, Tensor):
+        raise ValueError(f"{name} must be a tensor of shape {shape}, got {type(x).__name__}")
+    if _shape(x) != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {_shape(x)}")
+    ok = {
+        "index": not x.is_floating_point() and not x.is_complex() and x.dtype != torch.bool,
+        "float": x.is_floating_point(),
+        "bool": x.dtype == torch.bool,
+    }[kind]
+    if not ok:
+        want = {"index": "an integer", "float": "a floating", "bool": "a bool"}[kind]
+        raise ValueError(f"{name} must be {want} tensor, got dtype {x.dtype}")
+
+
+def _check_index(name: str, x: Tensor, n: int, what: str) -> None:
+    if x.numel() and (int(x.min()) < 0 or int(x.max()) >= n):
+        raise ValueError(
+            f"{name} must be {what} indices in [0, {n - 1}], got values in "
+            f"[{int(x.min())}, {int(x.max())}]"
+        )
+
+
+def _check_range(name: str, x: Scalar, P: int, low: float, high: float, low_open: bool) -> None:
+    interval = f"{'(' if low_open else '['}{low:g}, {high:g}]"
+    if isinstance(x, Tensor):
+        if _shape(x) not in ([], [P]):
+            raise ValueError(f"{name} must be a float or a [P] = [{P}] tensor, got {_shape(x)}")
+        lo, hi = float(x.min()), float(x.max())
+    else:
+        lo = hi = float(x)
+    ok = (lo > low if low_open else lo >= low) and hi <= high  # False for NaN
+    if not ok:
+        got = x.tolist() if isinstance(x, Tensor) else x
+        raise ValueError(f"{name} must be in {interval}, got {got}")
+
+
+def _check_k(k, P: int) -> None:
+    if isinstance(k, Tensor):
+        _check_vec("k", k, [P], "index")
+        if k.numel() and int(k.min()) < 1:
+            raise ValueError(f"k (decision length in ticks) must be >= 1, got min {int(k.min())}")
+    elif isinstance(k, bool) or not isinstance(k, int) or k < 1:
+        raise ValueError(
+            f"k (decision length in ticks) must be an int >= 1 or a [P] tensor, got {k!r}"
+        )
+
+
+def _check_transition(q, s, a, r, s_next, done, alpha, gamma, k, mask, shape=None) -> None:
+    """Shared checks; ``shape`` is the shape of s, a, ... ([P] by default, [P, T] for replay)."""
+    _check_table("q", q)
+    P, S, A = q.shape
+    shape = [P] if shape is None else shape
+    for name, x, kind in (
+        ("s", s, "index"),
+        ("a", a, "index"),
+        ("r", r, "float"),
+        ("s_next", s_next, "index"),
+        ("done", done, "bool"),
+    ):
+        _check_vec(name, x, shape, kind)
+    if mask is not None:
+        _check_vec("mask", mask, shape, "bool")
+    _check_index("s", s, S, "state")
+    _check_index("s_next", s_next, S, "state")
+    _check_index("a", a, A, "action")
+    _check_range("alpha", alpha, P, 0.0, 1.0, low_open=True)
+    _check_range("gamma", gamma, P, 0.0, 1.0, low_open=False)
+    if len(shape) == 1:
+        _check_k(k, P)
+    elif isinstance(k, Tensor):
+        _check_vec("k", k, shape, "index")
+        if k.numel() and int(k.min()) < 1:
+            raise ValueError(f"k (decision length in ticks) must be >= 1, got min {int(k.min())}")
+    else:
+        _check_k(k, P)
+
+
+def _col(x: Scalar, like: Tensor) -> Scalar:
+    """A float stays a float; a [P] (or []) tensor becomes [P, 1, 1] in ``like``'s dtype."""
+    if isinstance(x, Tensor):
+        x = x.to(like.dtype)
+        return x.reshape(-1, 1, 1) if x.dim() else x
+    return x
+
+
+def _vec(x: Scalar, like: Tensor) -> Scalar:
+    return x.to(like.dtype) if isinstance(x, Tensor) else x
+
+
+def _gamma_k(gamma: Scalar, k, like: Tensor) -> Scalar:
+    """gamma^k: a float when both are Python numbers, else a [P] tensor."""
+    if isinstance(k, Tensor):
+        return torch.pow(
+            _vec(gamma, like) if isinstance(gamma, Tensor) else gamma, k.to(like.dtype)
+        )
+    return _vec(gamma, like) ** k
+
+
+# --------------------------------------------------------------------------- core maths
+
+
+def td_error(
+    q: Tensor,
+    s: Tensor,
+    a: Tensor,
+    r: Tensor,
+    s_next: Tensor,
+    done: Tensor,
+    gamma: Scalar,
+    k: int | Tensor = 1,
+) -> Tensor:
+    """SMDP TD error ``R + gamma^k max_b q[s_next, b] (0 where done) - q[s, a]``: ``[P]``.
+
+    ``q: [P, S, A]``, ``s, a, s_next: [P]`` long, ``r: [P]`` the reward of the decision (already
+    discounted within it, see :func:`smdp_accumulate`), ``done: [P]`` bool (terminal: no
+    bootstrap), ``k``: int or ``[P]`` long, the decision's length in ticks. No validation.
+    """
+    p = torch.arange(q.shape[0], device=q.device)
+    v_next = torch.where(done, 0.0, q[p, s_next].amax(-1))
+    # the order of operations is the reference's (tests/oracles/td_reference.py), so float64
+    # tables agree bit for bit
+    target = r.to(q.dtype) + _gamma_k(gamma, k, q) * v_next
+    return target - q[p, s, a]
+
+
+def q_learning_update(
+    q: Tensor,
+    s: Tensor,
+    a: Tensor,
+    r: Tensor,
+    s_next: Tensor,
+    done: Tensor,
+    alpha: Scalar,
+    gamma: Scalar,
+    k: int | Tensor = 1,
+    *,
+    mask: Tensor | None = None,
+    inplace: bool = False,
+    check: bool = True,
+) -> Tensor:
+    """One-step (SMDP) Q-learning for P learners: ``q[p, s, a] += alpha delta``. Returns ``q``.
+
+    Args:
+        q: ``[P, S, A]`` Q-tables (floating).
+        s, a: ``[P]`` long, the state where the decision was taken and the action (behaviour).
+        r: ``[P]`` float, the decision's reward ``r_1 + gamma r_2 + ... + gamma^(k-1) r_k``.
+        s_next: ``[P]`` long, the state where the decision ended.
+        done: ``[P]`` bool, ``s_next`` is terminal (no bootstrap).
+        alpha: learning rate in (0, 1]; gamma: discount in [0, 1] (floats or ``[P]``).
+        k: int or ``[P]`` long >= 1, ticks the decision took (bootstrap discount gamma^k).
+        mask: ``[P]`` bool, learners whose decision ended now (others unchanged); None = all.
+        inplace: update ``q`` in place (and return it).
+        check: validate shapes, dtypes, index and parameter ranges (a few host syncs).
+    """
+    if check:
+        _check_transition(q, s, a, r, s_next, done, alpha, gamma, k, mask)
+    delta = td_error(q, s, a, r, s_next, done, gamma, k)
+    step = _vec(alpha, q) * delta
+    if mask is not None:
+        step = torch.where(mask, step, 0.0)
+    p = torch.arange(q.shape[0], device=q.device)
+    out = q if inplace else q.clone()
+    out[p, s, a] = q[p, s, a] + step
+    return out
+
+
+def q_lambda_update(
+    q: Tensor,
+    e: Tensor,
+    s: Tensor,
+    a: Tensor,
+    r: Tensor,
+    s_next: Tensor,
+    done: Tensor,
+    alpha: Scalar,
+    gamma: Scalar,
+    lam: Scalar,
+    k: int | Tensor = 1,
+    greedy_taken: Tensor | None = None,
+    *,
+    truncated: Tensor | None = None,
+    mask: Tensor | None = None,
+    inplace: bool = False,
+    check: bool = True,
+) -> tuple[Tensor, Tensor]:
+    """On-line (SMDP) Q(lambda) with replacing traces for P learners. Returns ``(q, e)``.
+
+    Per learner (see the module docstring): ``delta`` as in :func:`td_error`; traces cut where
+    ``greedy_taken`` is False (Watkins); ``e(s, a) = 1``; ``Q += alpha delta e``;
+    ``e *= gamma^k lam``; ``e = 0`` where ``done`` or ``truncated``. The returned ``e`` is ready
+    for the next decision.
+
+    Args:
+        q, e: ``[P, S, A]`` Q-tables and eligibility traces (same shape and dtype).
+        s, a, r, s_next, done, alpha, gamma, k, mask: as in :func:`q_learning_update`.
+        lam: trace decay in [0, 1] per decision (float or ``[P]``).
+        greedy_taken: ``[P]`` bool or None. None (default): naive Q(lambda), P2's form, never
+            cut. Given: Watkins' Q(lambda); False means ``a`` was exploratory when chosen (use
+            :func:`is_greedy` on the values it was chosen from), which cuts earlier traces.
+        truncated: ``[P]`` bool, the episode ended by a time limit: bootstrap kept, traces
+            cleared. None = no truncation.
+        inplace: update ``q`` and ``e`` in place.
+        check: validate as :func:`q_learning_update` does, plus e, lam, greedy_taken, truncated.
+    """
+    if check:
+        _check_transition(q, s, a, r, s_next, done, alpha, gamma, k, mask)
+        P = q.shape[0]
+        if not isinstance(e, Tensor) or e.shape != q.shape or e.dtype != q.dtype:
+            got = (_shape(e), e.dtype) if isinstance(e, Tensor) else type(e).__name__
+            raise ValueError(f"e must have q's shape {_shape(q)} and dtype {q.dtype}, got {got}")
+        _check_range("lam", lam, P, 0.0, 1.0, low_open=False)
+        if greedy_taken is not None:
+            _check_vec("greedy_taken", greedy_taken, [P], "bool")
+        if truncated is not None:
+            _check_vec("truncated", truncated, [P], "bool")
+    P = q.shape[0]
+    p = torch.arange(P, device=q.device)
+    delta = td_error(q, s, a, r, s_next, done, gamma, k)
+    step = _vec(alpha, q) * delta
+    gk = _gamma_k(gamma, k, q)
+    decay = gk * _vec(lam, q)  # float or [P]
+    if not isinstance(decay, Tensor):
+        decay = torch.full((P,), decay, dtype=q.dtype, device=q.device)
+    ended = done if truncated is None else done | truncated
+    decay = torch.where(ended, 0.0, decay)
+
+    out_e = e if inplace else e.clone()
+    if greedy_taken is not None:
+        cut = ~greedy_taken if mask is None else mask & ~greedy_taken
+        out_e.mul_(torch.where(cut, 0.0, 1.0).to(q.dtype).view(P, 1, 1))
+    if mask is None:
+        out_e[p, s, a] = 1.0
+    else:
+        step = torch.where(mask, step, 0.0)
+        out_e[p, s, a] = torch.where(mask, 1.0, out_e[p, s, a])
+        decay = torch.where(mask, decay, 1.0)
+    out_q = q if inplace else q.clone()
+    # q + (alpha delta) e, then e * (gamma^k lam): two roundings each, the reference's order
+    out_q.add_(out_e * step.view(P, 1, 1))
+    out_e.mul_(decay.view(P, 1, 1))
+    return out_q, out_e
+
+
+def q_learning_replay(
+    q: Tensor,
+    s: Tensor,
+    a: Tensor,
+    r: Tensor,
+    s_next: Tensor,
+    done: Tensor,
+    alpha: Scalar,
+    gamma: Scalar,
+    k: int | Tensor = 1,
+    *,
+    mask: Tensor | None = None,
+    sweeps: int = 1,
+    backward: bool = False,
+    inplace: bool = False,
+    check: bool = True,
+) -> Tensor:
+    """Off-line one-step Q-learning over recorded transitions, all P learners at once.
+
+    P2's end-of-lesson update: the lesson's decisions are replayed through
+    :func:`q_learning_update`, ``sweeps`` times, in time order (or reversed with ``backward``,
+    which carries a final reward back through a whole lesson in one sweep).
+
+    Args:
+        q: ``[P, S, A]``.
+        s, a, s_next: ``[P, T]`` long; r: ``[P, T]`` float; done: ``[P, T]`` bool.
+        k: int or ``[P, T]`` long decision lengths.
+        mask: ``[P, T]`` bool, valid transitions (lessons of different lengths padded to T).
+        alpha, gamma: as in :func:`q_learning_update`.
+        sweeps: passes over the data (>= 1).
+    Returns ``q`` after the replay.
+    """
+    if check:
+        if not isinstance(s, Tensor) or s.dim() != 2:
+            raise ValueError(
+                f"s must have shape [P, T], got {_shape(s) if isinstance(s, Tensor) else s}"
+            )
+        _check_transition(
+            q, s, a, r, s_next, done, alpha, gamma, k, mask, shape=[q.shape[0], s.shape[1]]
+        )
+        if isinstance(sweeps, bool) or not isinstance(sweeps, int) or sweeps < 1:
+            raise ValueError(f"sweeps must be an int >= 1, got {sweeps!r}")
+    out = q if inplace else q.clone()
+    T = s.shape[1]
+    order = range(T - 1, -1, -1) if backward else range(T)
+    for _ in range(sweeps):
+        for t in order:
+            kt = k[:, t] if isinstance(k, Tensor) else k
+            mt = None if mask is None else mask[:, t]
+            q_learning_update(
+                out,
+                s[:, t],
+                a[:, t],
+                r[:, t],
+                s_next[:, t],
+                done[:, t],
+                alpha,
+                gamma,
+                kt,
+                mask=mt,
+                inplace=True,
+                check=False,
+            )
+    return out
+
+
+def smdp_accumulate(
+    ret: Tensor, k: Tensor, r: Tensor, gamma: Scalar, *, start: Tensor | None = None
+) -> tuple[Tensor, Tensor]:
+    """Add one tick's reward to the running decision reward: ``ret += gamma^k r; k += 1``.
+
+    ``ret: [P]`` float, the discounted reward of the current decision so far; ``k: [P]`` long,
+    its ticks so far; ``r: [P]`` this tick's reward; ``start: [P]`` bool, a new decision began
+    at this tick (its sum restarts: ``ret = r, k = 1``). When a decision ends, pass ``ret`` and
+    ``k`` to the update as ``r`` and ``k``. Returns ``(ret, k)``.
+    """
+    if start is not None:
+        ret = torch.where(start, 0.0, ret)
+        k = torch.where(start, 0, k)
+    g = torch.pow(_vec(gamma, ret) if isinstance(gamma, Tensor) else gamma, k.to(ret.dtype))
+    return ret + g * r.to(ret.dtype), k + 1
+
+
+# --------------------------------------------------------------------------- action selection
+
+
+def greedy(q_s: Tensor) -> Tensor:
+    """``q_s: [..., A]`` -> ``[...]`` long argmax (ties: the lowest action index)."""
+    return torch.argmax(q_s, dim=-1)
+
+
+def is_greedy(q_s: Tensor, a: Tensor) -> Tensor:
+    """``[...]`` bool: action ``a`` ``[...]`` ties the maximum of ``q_s`` ``[..., A]``."""
+    return q_s.gather(-1, a.unsqueeze(-1)).squeeze(-1) == q_s.amax(-1)
+
+
+def epsilon_greedy(q_s: Tensor, eps: Scalar, u: Tensor) -> Tensor:
+    """epsilon-greedy choice from uniforms: ``[...]`` long actions.
+
+    ``q_s: [..., A]`` action values; ``eps``: exploration probability in [0, 1], float or
+    ``[...]``; ``u: [..., 2]`` uniforms in [0, 1) (e.g. ``KeyedRNG(seed, members).uniform((2,))``
+    so each learner's choices do not depend on the batch): explore where ``u[..., 0] < eps``, then
+    take action ``floor(u[..., 1] A)`` (uniform over all A, the greedy one included); else the
+    greedy action (ties: the lowest index). Computed in float64 so a float reference agrees.
+    """
+    if not isinstance(u, Tensor) or _shape(u) != _shape(q_s)[:-1] + [2]:
+        raise ValueError(
+            f"u must have shape [..., 2] = {_shape(q_s)[:-1] + [2]}, got "
+            f"{_shape(u) if isinstance(u, Tensor) else type(u).__name__}"
+        )
+    e = eps.double() if isinstance(eps, Tensor) else float(eps)
+    if not isinstance(eps, Tensor) and not 0.0 <= e <= 1.0:
+        raise ValueError(f"eps must be in [0, 1], got {eps}")
+    A = q_s.shape[-1]
+    u = u.double()
+    rand = (u[..., 1] * A).floor().long().clamp_max(A - 1)
+    return torch.where(u[..., 0] < e, rand, greedy(q_s))
+
+
+# --------------------------------------------------------------------------- fuzzy Q
+
+
+def fuzzy_q_value(q: Tensor, phi: Tensor, a_rule: Tensor) -> Tensor:
+    """Global Q of a fuzzy Q-learner: ``sum_r phi_r q[r, a_r]``, ``[P]``.
+
+    ``q: [P, R, A]`` each rule's candidate-action values; ``phi: [P, R]`` normalised firing
+    (rows sum to 1); ``a_rule: [P, R]`` long, each rule's chosen action.
+    """
+    return (phi * q.gather(-1, a_rule.unsqueeze(-1)).squeeze(-1)).sum(-1)
+
+
+def fuzzy_q_update(
+    q: Tensor,
+    phi: Tensor,
+    a_rule: Tensor,
+    r: Tensor,
+    phi_next: Tensor,
+    done: Tensor,
+    alpha: Scalar,
+    gamma: Scalar,
+    k: int | Tensor = 1,
+    *,
+    mask: Tensor | None = None,
+    check: bool = True,
+) -> Tensor:
+    """Firing-weighted (fuzzy) Q-learning step (Glorennec / Jouffe): returns the new ``q``.
+
+        Q(s, a)  = sum_r phi_r q[r, a_r]
+        V(s')    = sum_r phi'_r max_b q[r, b]
+        delta    = r + gamma^k V(s') (0 where done) - Q(s, a)
+        q[r, a_r] += alpha delta phi_r          (every rule, in proportion to its firing)
+
+    Args:
+        q: ``[P, R, A]`` rule-action values.
+        phi, phi_next: ``[P, R]`` normalised firing at s and at s' (rows sum to 1).
+        a_rule: ``[P, R]`` long, the action each rule chose (e.g. :func:`epsilon_greedy` on q).
+        r: ``[P]``; done: ``[P]`` bool; alpha, gamma, k, mask as in :func:`q_learning_update`.
+    """
+    if check:
+        _check_table("q", q)
+        P, R, A = q.shape
+        _check_vec("phi", phi, [P, R], "float")
+        _check_vec("phi_next", phi_next, [P, R], "float")
+        _check_vec("a_rule", a_rule, [P, R], "index")
+        _check_index("a_rule", a_rule, A, "action")
+        _check_vec("r", r, [P], "float")
+        _check_vec("done", done, [P], "bool")
+        if mask is not None:
+            _check_vec("mask", mask, [P], "bool")
+        _check_range("alpha", alpha, P, 0.0, 1.0, low_open=True)
+        _check_range("gamma", gamma, P, 0.0, 1.0, low_open=False)
+        _check_k(k, P)
+    v_next = torch.where(done, 0.0, (phi_next.to(q.dtype) * q.amax(-1)).sum(-1))
+    delta = (
+        r.to(q.dtype) + _gamma_k(gamma, k, q) * v_next - fuzzy_q_value(q, phi.to(q.dtype), a_rule)
+    )
+    step = _vec(alpha, q) * delta
+    if mask is not None:
+        step = torch.where(mask, step, 0.0)
+    src = (step.unsqueeze(-1) * phi.to(q.dtype)).unsqueeze(-1)  # [P, R, 1]: alpha delta phi_r
+    return q.scatter_add(-1, a_rule.unsqueeze(-1), src)
+
+
+# --------------------------------------------------------------------------- module
+
+
+class TabularQ(nn.Module):
+    """P tabular learners: buffers ``q`` and ``e`` of shape ``[P, S, A]`` and their parameters.
+
+    ``forward(s)`` returns action values: ``s`` ``[P]`` (or ``[P, B]``, or ``[]`` when P = 1)
+    long -> ``[P, A]`` (``[P, B, A]``, ``[A]``). :meth:`update` applies one decision per
+    learner: :func:`q_learning_update` when ``lam == 0``, else :func:`q_lambda_update`
+    (``watkins=True`` requires ``greedy_taken``). Buffers are checkpointed with ``state_dict``.
+
+    >>> learner = TabularQ(4, 16, 5, alpha=0.1, gamma=0.9, lam=0.9)
+    >>> learner(torch.tensor([0, 1, 2, 3])).shape
+    torch.Size([4, 5])
+    """
+
+    def __init__(
+        self,
+        learners: int,
+        states: int,
+        actions: int,
+        *,
+        alpha: Scalar,
+        gamma: Scalar,
+        lam: Scalar = 0.0,
+        watkins: bool = False,
+        q_init: float = 0.0,
+        dtype: torch.dtype = torch.float32,
+        device=None,
+    ):
+        super().__init__()
+        for name, v in (("learners", learners), ("states", states), ("actions", actions)):
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"{name} must be an int >= 1, got {v!r}")
+        _check_range("alpha", alpha, learners, 0.0, 1.0, low_open=True)
+        _check_range("gamma", gamma, learners, 0.0, 1.0, low_open=False)
+        _check_range("lam", lam, learners, 0.0, 1.0, low_open=False)
+        self.alpha, self.gamma, self.lam, self.watkins = alpha, gamma, lam, bool(watkins)
+        shape = (learners, states, actions)
+        self.register_buffer("q", torch.full(shape, float(q_init), dtype=dtype, device=device))
+        self.register_buffer("e", torch.zeros(shape, dtype=dtype, device=device))
+
+    @property
+    def uses_traces(self) -> bool:
+        return isinstance(self.lam, Tensor) or self.lam > 0
+
+    def forward(self, s: Tensor) -> Tensor:
+        if s.dim() == 0:
+            if self.q.shape[0] != 1:
+                raise ValueError(f"an unbatched state needs P = 1 learner, have {self.q.shape[0]}")
+            return self.q[0, s]
+        P = self.q.shape[0]
+        p = torch.arange(P, device=s.device).view(P, *([1] * (s.dim() - 1)))
+        return self.q[p, s]
+
+    @torch.no_grad()
+    def update(
+        self,
+        s: Tensor,
+        a: Tensor,
+        r: Tensor,
+        s_next: Tensor,
+        done: Tensor,
+        k: int | Tensor = 1,
+        *,
+        greedy_taken: Tensor | None = None,
+        truncated: Tensor | None = None,
+        mask: Tensor | None = None,
+        check: bool = True,
+    ) -> None:
+        """One decision per learner, in place (arguments as in :func:`q_lambda_update`)."""
+        if self.watkins and greedy_taken is None:
+            raise ValueError("greedy_taken ([P] bool) is required when watkins=True")
+        if not self.uses_traces:
+            q_learning_update(
+                self.q,
+                s,
+                a,
+                r,
+                s_next,
+                done,
+                self.alpha,
+                self.gamma,
+                k,
+                mask=mask,
+                inplace=True,
+                check=check,
+            )
+            return
+        q_lambda_update(
+            self.q,
+            self.e,
+            s,
+            a,
+            r,
+            s_next,
+            done,
+            self.alpha,
+            self.gamma,
+            self.lam,
+            k,
+            greedy_taken if self.watkins else None,
+            truncated=truncated,
+            mask=mask,
+            inplace=True,
+            check=check,
+        )
+
+    @torch.no_grad()
+    def replay(
+        self,
+        s: Tensor,
+        a: Tensor,
+        r: Tensor,
+        s_next: Tensor,
+        done: Tensor,
+        k: int | Tensor = 1,
+        *,
+        mask: Tensor | None = None,
+        sweeps: int = 1,
+        backward: bool = False,
+    ) -> None:
+        """Off-line Q-learning over ``[P, T]`` recorded decisions (:func:`q_learning_replay`)."""
+        q_learning_replay(
+            self.q,
+            s,
+            a,
+            r,
+            s_next,
+            done,
+            self.alpha,
+            self.gamma,
+            k,
+            mask=mask,
+            sweeps=sweeps,
+            backward=backward,
+            inplace=True,
+        )
+
+    @torch.no_grad()
+    def reset_traces(self, mask: Tensor | None = None) -> None:
+        """Zero the traces of all learners, or of the ``[P]`` bool ``mask``ed ones."""
+        if mask is None:
+            self.e.zero_()
+        else:
+            self.e.mul_(torch.where(mask, 0.0, 1.0).to(self.e.dtype).view(-1, 1, 1))
