@@ -8,7 +8,7 @@ triangular sets each, 25 rules (full grid), 1 output with 5 triangular sets. Var
 * ``centroid`` -- Mamdani max-min, centroid over the output universe (fuzzyrl: exact).
 
 fuzzyrl runs as the torch module (eager, differentiable) and as the Warp kernel
-(:class:`fuzzyrl.kernel.ControllerKernel`, inference only), on one CPU thread. Each peer runs its
+(:class:`fuzzyrl.fuzzy.kernel.ControllerKernel`, inference only), on one CPU thread. Each peer runs its
 fastest path (pyfuzzylite and scikit-fuzzy on numpy arrays; simpful per sample). Slow peers are
 timed on a capped number of samples and their samples/s used for the ratio at larger batches.
 Errors are the max deviation from the exact outputs on the reference's 200 random points.
@@ -168,7 +168,7 @@ def main(argv=None):
     if args.quick:
         caps = {k: min(v, 1000) for k, v in caps.items()} | {"simpful": 5}
     dev = torch.device(args.device)
-    from fuzzyrl.kernel import ControllerKernel
+    from fuzzyrl.fuzzy.kernel import ControllerKernel
 
     results = {"machine": platform.node(), "cpu": platform.processor() or platform.machine(), "torch": torch.__version__,
                "threads": args.threads, "device": str(dev), "date": time.strftime("%Y-%m-%d"), "rows": []}

@@ -14,25 +14,23 @@ import argparse
 import json
 import os
 import platform
-import sys
 import time
 from pathlib import Path
 
 import torch
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "trainers"))
 
 
 def run(P: int, steps: int, device: str) -> dict:
-    import online_fcs as T
+    from fuzzyrl.trainers import online_fcs as T
 
     from fuzzyrl.config import load_config
 
     cfg = load_config(T.Config, {"maps": ["p1_complex"]}, [f"seeds={P}", f"device={device}"])
     sim = T.make_world(cfg, P, cfg.maps, cfg.seed)
     T.jitter_starts(sim, cfg, cfg.seed)
-    _, learner = T.build_learner(cfg, P)
+    _, learner = T.build_learner(cfg, sim.model.robot, P)
 
     def loop(n):
         for _ in range(n):

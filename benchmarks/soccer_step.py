@@ -3,9 +3,9 @@
 Compares, in one run and on the same random walking commands:
 
 * ``warp``    — :class:`fuzzyrl.envs.legged.SoccerSim` (the fused Warp kernel, one launch);
-* ``torch``   — :class:`~fuzzyrl.envs.legged.reference.TorchSoccer`, the same rules as plain
+* ``torch``   — :class:`~oracles.legged_reference.TorchSoccer`, the same rules as plain
   vectorised torch (what one writes without Warp);
-* ``numpy``   — :class:`~fuzzyrl.envs.legged.reference.NumpySoccer`, robot by robot in
+* ``numpy``   — :class:`~oracles.legged_reference.NumpySoccer`, robot by robot in
   Python/NumPy (a Gymnasium-style env); only up to ``--numpy-max`` robots;
 * ``envstep`` — ``SoccerEnv`` stepped through TorchRL's ``rand_step`` + ``step_mdp`` (the env
   adapter's overhead, without keeping a trajectory);
@@ -27,7 +27,9 @@ import argparse
 import json
 import os
 import platform
+import sys
 import time
+from pathlib import Path
 
 import torch
 
@@ -63,7 +65,8 @@ def _timeit(fn, device, budget: float, repeats: int, min_steps: int = 3, max_ste
 
 def bench_size(N: int, args, device: torch.device) -> dict:
     from fuzzyrl.envs.legged import SoccerEnv, SoccerSim, p0_config
-    from fuzzyrl.envs.legged.reference import NumpySoccer, TorchSoccer
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the peers live with the test oracles
+    from oracles.legged_reference import NumpySoccer, TorchSoccer
 
     cfg = p0_config(noise=not args.no_noise)
     row: dict = {"N": N}

@@ -101,7 +101,8 @@ def _measure(n, args, peers, layout, noise, device, sync, steps_for):
     """All peers at one robot count ``n``: ``(row, walls, padded rays)``."""
     import torch
     from fuzzyrl.envs.wheeled import Control, WheeledSim, capture_steps, step
-    from fuzzyrl.envs.wheeled.reference import NumpyWheeledEnv, torch_step
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the peers live with the test oracles
+    from oracles.wheeled_reference import NumpyWheeledEnv, torch_step
 
     row = {"N": n}
     sim = WheeledSim(

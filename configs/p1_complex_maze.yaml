@@ -7,6 +7,7 @@ maps: [p1_complex]
 seeds: 30
 steps: 100000          # 0.1 s steps: 167 simulated minutes
 initial: forward
-use_ltm: true
+fcs:
+  use_ltm: true
 eval_maps: [p1_tight, corridor_083, corridor_125, corridor_167]
 eval_starts: 8

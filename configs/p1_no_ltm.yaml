@@ -3,4 +3,5 @@ trainer: online_fcs
 maps: [p1_complex]
 seeds: 30
 steps: 100000
-use_ltm: false
+fcs:
+  use_ltm: false

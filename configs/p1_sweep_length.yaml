@@ -7,8 +7,10 @@ seeds: 10
 steps: 30000
 stop: escape
 max_generations: 40
-adaptive_mutation: true
-pm: [0.5]
-pc: [1.0]
-length_factor: [0.3333333, 0.5, 1.0, 2.0]
+fcs:
+  adaptive: true
+  pm: 0.5
+  pc: 1.0
+sweep:
+  length_factor: [0.3333333, 0.5, 1.0, 2.0]
 log_every: 2000

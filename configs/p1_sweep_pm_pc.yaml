@@ -10,7 +10,9 @@ seeds: 10
 steps: 30000
 stop: escape
 max_generations: 40
-adaptive_mutation: false
-pm: [0.0, 0.1, 0.3, 0.5, 0.7, 0.9, 1.0]
-pc: [0.0, 0.2, 0.4, 0.6, 0.8, 1.0]
+fcs:
+  adaptive: false
+sweep:
+  pm: [0.0, 0.1, 0.3, 0.5, 0.7, 0.9, 1.0]
+  pc: [0.0, 0.2, 0.4, 0.6, 0.8, 1.0]
 log_every: 2000

@@ -5,6 +5,7 @@ trainer: ensemble_tbf
 map: p4_room
 runs: 30
 scaling: eq18
-rho: [0.86, 0.92]
+ensemble:
+  rho: [0.86, 0.92]
 eval_maps: [p4_room, p4_room_unseen]
 threads: 1

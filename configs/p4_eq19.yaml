@@ -4,6 +4,7 @@ trainer: ensemble_tbf
 map: p4_room
 runs: 30
 scaling: eq19
-rho: [0.80, 0.92]
+ensemble:
+  rho: [0.80, 0.92]
 eval_maps: [p4_room, p4_room_unseen]
 threads: 1

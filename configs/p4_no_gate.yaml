@@ -4,6 +4,7 @@ trainer: ensemble_tbf
 map: p4_room
 runs: 30
 scaling: eq18
-rho: [0.86, 0.92]
-gate: false
+ensemble:
+  rho: [0.86, 0.92]
+  gate: false
 threads: 1

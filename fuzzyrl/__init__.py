@@ -6,9 +6,10 @@ controllers, hierarchies, Fuzzy ART, GA operators and tables. Simulators live in
 :mod:`fuzzyrl.trainers`.
 """
 
-from .controller import FuzzyController, FuzzyOutput
-from .hierarchy import HierarchicalController, p1_hflc
-from .membership import (
+from .algorithms.online_fcs.hflc import p1_hflc
+from .fuzzy.controller import FuzzyController, FuzzyOutput
+from .fuzzy.hierarchy import HierarchicalController
+from .fuzzy.membership import (
     MembershipFunctions,
     Term,
     Variable,
@@ -19,7 +20,7 @@ from .membership import (
     trapezoid,
     triangle,
 )
-from .rules import ANY, RuleBase, format_rules, full_grid, parse_rules
+from .fuzzy.rules import ANY, RuleBase, format_rules, full_grid, parse_rules
 
 __version__ = "0.1.0"
 

@@ -188,13 +188,9 @@ def cmd_bench(args) -> int:
 
 def cmd_demo(args) -> int:
     demo = REPO_ROOT / "configs" / "demo.yaml"
-    if demo.is_file():
-        return cmd_train(argparse.Namespace(config=str(demo), overrides=args.overrides, resume=None, runs=args.runs))
-    from .demo import control_surfaces_demo
-
-    out = control_surfaces_demo(Path(args.runs))
-    print(f"wrote {out}")
-    return 0
+    if not demo.is_file():
+        raise SystemExit(f"fuzzyrl: {demo} not found (the demo config ships with the repository checkout)")
+    return cmd_train(argparse.Namespace(config=str(demo), overrides=args.overrides, resume=None, runs=args.runs))
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -16,8 +16,8 @@ from fuzzyrl import (
     triangle,
 )
 from fuzzyrl.config import ConfigError, check_choice, check_range, load_config
-from fuzzyrl.membership import MembershipError
-from fuzzyrl.rules import RuleBase, RuleSyntaxError
+from fuzzyrl.fuzzy.membership import MembershipError
+from fuzzyrl.fuzzy.rules import RuleBase, RuleSyntaxError
 from fuzzyrl.runs import atomic_write_text, load_checkpoint, save_checkpoint
 
 D1 = Variable("d1", [triangle("LOW", 0, 0, 1), triangle("HIGH", 0, 1, 1)])

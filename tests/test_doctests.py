@@ -5,11 +5,17 @@ import importlib
 
 import pytest
 
-MODULES = ["membership", "rules", "inference", "controller", "config", "rng", "io", "hierarchy", "fcs", "ga"]
+MODULES = [
+    "fuzzy.membership",
+    "fuzzy.controller",
+    "fuzzy.fll",
+    "config",
+    "rng",
+]
 
 
 @pytest.mark.parametrize("name", MODULES)
 def test_docstring_examples(name):
     module = importlib.import_module(f"fuzzyrl.{name}")
     result = doctest.testmod(module, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
-    assert result.failed == 0
+    assert result.attempted > 0 and result.failed == 0

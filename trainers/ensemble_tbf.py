@@ -1,7 +1,7 @@
 """P4: an ensemble of Fuzzy ART learners learns right-wall following from scratch.
 
 ``runs`` independent ensembles (seeds), each driving its own Pioneer 3-DX in the room, learn in
-one vectorised run: ``fuzzyrl train p4_eq18``. The learner is :class:`fuzzyrl.ensemble.TbfEnsemble`
+one vectorised run: ``fuzzyrl train p4_eq18``. The learner is :class:`fuzzyrl.algorithms.tbf_ensemble.ensemble.TbfEnsemble`
 (ART states, Tbf tables, U gate, voting, mutation, growing subset); this file wires it to the
 simulator, backs the robot up after each mistake, times learning, logs, checkpoints, plots and
 evaluates the frozen ensembles (``fuzzyrl eval RUN --map p4_room_unseen``).
@@ -14,7 +14,7 @@ on. A run has learned after ``learned_minutes`` of driving without a mistake; it
 is the simulated time up to the start of that stretch (backing up included).
 
 Choices where P4 is silent are marked (choice) in :class:`Config` and explained in
-:mod:`fuzzyrl.ensemble`.
+:mod:`fuzzyrl.algorithms.tbf_ensemble.ensemble`.
 """
 
 from __future__ import annotations
@@ -25,8 +25,13 @@ from dataclasses import asdict, dataclass, field
 import torch
 from tqdm import tqdm
 
+from fuzzyrl.algorithms.tbf_ensemble.ensemble import (
+    SCALINGS,
+    TbfEnsemble,
+    TbfEnsembleParams,
+    scale_inputs,
+)
 from fuzzyrl.config import ConfigError, check_choice, check_range
-from fuzzyrl.ensemble import SCALINGS, TbfEnsemble, TbfEnsembleParams, scale_inputs
 from fuzzyrl.runs import RunDir, atomic_write_text, load_checkpoint, save_checkpoint
 
 PATH_STEPS = 256  # forward poses the driver keeps for backing up
@@ -35,7 +40,7 @@ PAPER = {"eq18": (14.55, 8.8), "eq19": (6.61, 4.45)}  # P4: learning time, minut
 
 @dataclass
 class Config:
-    """P4 experiments 1-4 (issue 6)."""
+    """P4 experiments 1-4; the learner's parameters are ``ensemble``."""
 
     map: str = "p4_room"
     """built-in map name or map file to learn in"""
@@ -47,40 +52,9 @@ class Config:
     """base seed (learners' random streams, simulator noise)"""
     scaling: str = "eq18"
     """input scaling: 'eq18' or 'eq19'"""
-    rho: list[float] = field(default_factory=lambda: [0.86, 0.92])
-    """vigilance range, drawn per learner"""
-    learners: int = 100
-    """N, learners per ensemble (choice)"""
-    subset: int = 20
-    """initial voting subset M < N (choice)"""
-    grow: int = 5
-    """learners added to the subset after each mistake (choice; P4: "some")"""
-    intervals: int = 3
-    """action intervals per learner (choice; see TbfEnsembleParams.intervals)"""
-    omega_range: list[float] = field(default_factory=lambda: [-0.8, 0.8])
-    """angular velocity range (rad/s), the action space (choice)"""
-    capacity: int = 192
-    """ART categories per learner (preallocated)"""
-    beta_l: float = 0.25
-    """Q learning rate beta_L"""
-    lam: float = 0.5
-    """lambda of the backward Tbf recursion"""
-    q_init: list[float] = field(default_factory=lambda: [-1.0, -0.95])
-    """initial Q range"""
-    q_update: str = "episode"
-    """'episode' (P4's backward update) or 'one_step' (eq 16-17)"""
-    episode_steps: int = 100
-    """records per episode before an update without a failure (choice)"""
-    gate: bool = True
-    """U gate in the vote (experiment 3 switches it off)"""
-    gate_near: int = 10
-    """records just before a failure whose voters get U increased: the stretch backed up over (choice)"""
-    gate_far: int = 20
-    """records from an episode's end beyond which voters get U decreased (choice)"""
-    gate_up: float = 1.0
-    """U increase (1 = binary U)"""
-    gate_down: float = 0.5
-    """U decrease (choice)"""
+    ensemble: TbfEnsembleParams = field(default_factory=TbfEnsembleParams)
+    """the ensemble's parameters (``ensemble.rho=[0.80,0.92]``, ``ensemble.gate=false``, ...);
+    its control period is the simulator's (0.3 s for the Pioneer preset)"""
     speed: float = 0.1524
     """constant linear speed (m/s)"""
     band: list[float] = field(default_factory=lambda: [0.3, 1.0])
@@ -125,11 +99,6 @@ class Config:
         check_range("runs", self.runs, 1)
         check_range("first_run", self.first_run, 0)
         check_choice("scaling", self.scaling, SCALINGS)
-        check_choice("q_update", self.q_update, ["episode", "one_step"])
-        check_range("learners", self.learners, 2)
-        check_range("subset", self.subset, 1, self.learners)
-        check_range("intervals", self.intervals, 2)
-        check_range("grow", self.grow, 0, self.learners)
         check_range("speed", self.speed, 0.0, 1.2, low_open=True)
         check_range("backup_steps", self.backup_steps, 1, 255)
         check_range("backup_escalate", self.backup_escalate, 0, 25)
@@ -138,18 +107,13 @@ class Config:
                              f" exceeds the {PATH_STEPS} recorded path steps")
         check_range("learned_minutes", self.learned_minutes, 0.0, low_open=True)
         check_range("max_minutes", self.max_minutes, 0.0, low_open=True)
-        for name in ("rho", "omega_range", "q_init", "band", "start_jitter", "sector_deg"):
+        for name in ("band", "start_jitter", "sector_deg"):
             if len(getattr(self, name)) != 2:
-                raise ValueError(f"{name}: expected two values, got {getattr(self, name)}")
-        self.params()  # range checks of the learner's parameters
-
-    def params(self) -> TbfEnsembleParams:
-        return TbfEnsembleParams(
-            learners=self.learners, subset=self.subset, grow=self.grow, intervals=self.intervals,
-            action_range=tuple(self.omega_range), capacity=self.capacity, rho=tuple(self.rho),
-            beta_l=self.beta_l, lam=self.lam, period=0.3, q_init=tuple(self.q_init), q_update=self.q_update,
-            episode_steps=self.episode_steps, gate=self.gate, gate_near=self.gate_near, gate_far=self.gate_far,
-            gate_up=self.gate_up, gate_down=self.gate_down)
+                raise ConfigError(f"{name}: expected two values, got {getattr(self, name)}")
+        check_range("log_every", self.log_every, 1)
+        check_range("checkpoint_every", self.checkpoint_every, 1)
+        check_range("trajectory_runs", self.trajectory_runs, 0)
+        check_range("eval_minutes", self.eval_minutes, 0.0, low_open=True)
 
 
 # ---------------------------------------------------------------------------------- world
@@ -242,10 +206,16 @@ class Driver:
 
 
 # ---------------------------------------------------------------------------------- train
+def build_learner(config: Config, sim) -> TbfEnsemble:
+    """The ensembles for ``sim``'s robots: input width and control period are the world's."""
+    return TbfEnsemble(observe(sim, config).shape[1], config.runs, config.ensemble, period=sim.model.dt,
+                       seed=config.seed, first_run=config.first_run, device=config.device)
+
+
 def train(config: Config, run: RunDir) -> dict:
-    R, T = config.runs, 0.3
     sim, task = make_world(config, config.map)
-    learner = TbfEnsemble(193, R, config.params(), seed=config.seed, first_run=config.first_run, device=config.device)
+    R, T = config.runs, sim.model.dt
+    learner = build_learner(config, sim)
     drv = Driver(R, device=config.device)
     steps = int(round(config.max_minutes * 60 / T))
     need = int(round(config.learned_minutes * 60 / T))
@@ -293,7 +263,7 @@ def train(config: Config, run: RunDir) -> dict:
             row = dict(step=t + 1, sim_minutes=(t + 1) * T / 60, learned=float((drv.learned_step >= 0).float().mean()),
                        mistakes_mean=float(learner.mistakes.float().mean()), subset_mean=float(learner.size.float().mean()),
                        categories_mean=float(cats.mean()), mutations_mean=float(learner.mutations.float().mean()),
-                       full_learners=int((learner.categories() >= config.capacity).sum()))
+                       full_learners=int((learner.categories() >= config.ensemble.capacity).sum()))
             metrics.write(row)
             bar.set_postfix(learned=f"{row['learned']:.2f}", mistakes=f"{row['mistakes_mean']:.0f}")
         if (t + 1) % config.checkpoint_every == 0:
@@ -302,7 +272,7 @@ def train(config: Config, run: RunDir) -> dict:
             break
     bar.close()
     _checkpoint(run, learner, drv, sim, t + 1, traj, traj_mistake, curves)
-    summary = summarize(config, learner, drv, t + 1)
+    summary = summarize(config, learner, drv, t + 1, T)
     atomic_write_text(run.path / "results.json", json.dumps(summary, indent=1))
     atomic_write_text(run.path / "results.md", results_table(config, summary))
     if config.plots:
@@ -331,16 +301,17 @@ def _stats(values: list[float]) -> dict:
             "min": float(v.min()), "max": float(v.max())}
 
 
-def summarize(config: Config, learner: TbfEnsemble, drv: Driver, steps: int) -> dict:
+def summarize(config: Config, learner: TbfEnsemble, drv: Driver, steps: int, period: float) -> dict:
     learned = drv.learned_step >= 0
-    minutes = drv.clean_start.double() * 0.3 / 60
+    minutes = drv.clean_start.double() * period / 60
     per_run = [dict(run=config.first_run + i, learned=bool(learned[i]),
                     learning_minutes=float(minutes[i]) if learned[i] else None,
                     mistakes=int(learner.mistakes[i]), subset=int(learner.size[i]),
                     categories_mean=float(learner.categories()[i][learner.active[i]].float().mean()))
                for i in range(config.runs)]
     return {
-        "map": config.map, "scaling": config.scaling, "rho": config.rho, "gate": config.gate, "runs": config.runs,
+        "map": config.map, "scaling": config.scaling, "rho": config.ensemble.rho, "gate": config.ensemble.gate,
+        "runs": config.runs,
         "steps": steps, "budget_minutes": config.max_minutes, "learned": int(learned.sum()),
         "learning_minutes": _stats([p["learning_minutes"] for p in per_run if p["learned"]]),
         # runs that did not learn counted at the budget: a lower bound on the mean learning time
@@ -348,7 +319,7 @@ def summarize(config: Config, learner: TbfEnsemble, drv: Driver, steps: int) -> 
                                              for p in per_run]),
         "mistakes_to_learn": _stats([p["mistakes"] for p in per_run if p["learned"]]),
         "paper": dict(zip(("mean", "sd"), PAPER.get(config.scaling, (None, None)))),
-        "params": asdict(config.params()), "per_run": per_run,
+        "params": {**asdict(config.ensemble), "period": period}, "per_run": per_run,
     }
 
 
@@ -358,13 +329,14 @@ def _fmt(s: dict, unit: str = "") -> str:
 
 def results_table(config: Config, summary: dict) -> str:
     mean, sd = PAPER.get(config.scaling, (None, None))
-    gate = "with" if config.gate else "without"
-    lines = [f"# P4 ensemble, {config.scaling} scaling, rho {config.rho}, {gate} U gate, map {config.map}", "",
+    gate = "with" if config.ensemble.gate else "without"
+    rho = list(config.ensemble.rho)
+    lines = [f"# P4 ensemble, {config.scaling} scaling, rho {rho}, {gate} U gate, map {config.map}", "",
              f"learned ({config.learned_minutes:g} simulated minutes without a mistake, budget {config.max_minutes:g} min): "
              f"{summary['learned']} of {summary['runs']} runs", "",
              "| quantity | fuzzyrl mean ± sd (n) | P4 |", "|---|---|---|",
              f"| learning time [simulated min] | {_fmt(summary['learning_minutes'])} | "
-             f"{f'{mean} ± {sd} (n=30)' if mean and config.gate else '-'} |",
+             f"{f'{mean} ± {sd} (n=30)' if mean and config.ensemble.gate else '-'} |",
              f"| learning time, unlearned runs counted at the budget | {_fmt(summary['learning_minutes_censored'])} | - |",
              f"| mistakes before learning | {_fmt(summary['mistakes_to_learn'])} | - |", ""]
     for m, ev in summary.get("evaluation", {}).items():
@@ -383,7 +355,7 @@ def plot_learning(run: RunDir, config: Config, sim, drv: Driver, traj, traj_mist
     times = [p["learning_minutes"] for p in summary["per_run"] if p["learned"]]
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     ax.hist(times, bins=15, color="tab:blue", alpha=0.8, label=f"fuzzyrl (n={len(times)})")
-    if config.scaling in PAPER and config.gate:
+    if config.scaling in PAPER and config.ensemble.gate:
         ax.axvline(PAPER[config.scaling][0], color="k", ls="--", label="P4 mean")
     ax.set_xlabel("learning time [simulated minutes]")
     ax.set_ylabel("runs")
@@ -419,7 +391,7 @@ def plot_learning(run: RunDir, config: Config, sim, drv: Driver, traj, traj_mist
     ax.legend(fontsize=7, loc="upper right")
     ax.set_title("paths while learning and mistake positions")
     save_figure(fig, run.plot_path("mistakes_map.png"))
-    need = int(round(config.learned_minutes * 60 / 0.3))
+    need = int(round(config.learned_minutes * 60 / sim.model.dt))
     done = [i for i in range(K) if drv.learned_step[i] >= 0]
     if done:  # P4 fig 7: the last laps (the certifying 10 minutes) of the first learned runs
         segs = torch.stack([traj[int(drv.learned_step[i]) - need: int(drv.learned_step[i]), i] for i in done], 1)
@@ -434,13 +406,13 @@ def evaluate(run: RunDir, config: Config, map: str | None = None) -> dict:
     map_name = map or config.map
     state = load_checkpoint(run.checkpoint_path(), map_location=config.device)
     sim, task = make_world(config, map_name, seed_offset=1)
-    learner = TbfEnsemble(193, config.runs, config.params(), seed=config.seed, first_run=config.first_run,
-                          device=config.device)
+    learner = build_learner(config, sim)
     learner.load_state_dict(state["learner"])
     learner.freeze()
     learned = state["driver"]["learned_step"] >= 0
     drv = Driver(config.runs, device=config.device)
-    steps = int(round(config.eval_minutes * 60 / 0.3))
+    T = sim.model.dt
+    steps = int(round(config.eval_minutes * 60 / T))
     first = torch.full((config.runs,), -1, dtype=torch.long)
     K = min(config.trajectory_runs, config.runs)
     traj = torch.zeros(steps, K, 3)
@@ -462,7 +434,7 @@ def evaluate(run: RunDir, config: Config, map: str | None = None) -> dict:
     result = {"map": map_name, "runs": config.runs, "minutes": config.eval_minutes,
               "clean_runs": int((mistakes == 0).sum()), "learned_runs": int(learned.sum()),
               "clean_learned_runs": int(((mistakes == 0) & learned).sum()), "mistakes_per_10min": _stats(per10),
-              "minutes_to_first_mistake": _stats([float(f) * 0.3 / 60 for f in first.tolist() if f >= 0]),
+              "minutes_to_first_mistake": _stats([float(f) * T / 60 for f in first.tolist() if f >= 0]),
               "per_run_mistakes": mistakes.tolist()}
     tag = map_name.replace("/", "_").replace(".json", "")
     sim.render_png(run.plot_path(f"eval_{tag}.png"), traj[::2], labels=[f"run {config.first_run + i}" for i in range(K)],

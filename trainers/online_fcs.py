@@ -3,7 +3,7 @@
 P robots, each its own learner (rule bases, STM, LTM, GA state), learn in their own worlds in one
 vectorised run: ``fuzzyrl train configs/p1_complex_maze.yaml``. A grid of GA parameters
 (``pm x pc x length_factor``) times ``seeds`` makes the population, so P1's parameter sweeps are
-one batch too. The learning cycle is :class:`fuzzyrl.fcs_learner.OnlineFCS`; this file wires it
+one batch too. The learning cycle is :class:`fuzzyrl.algorithms.online_fcs.learner.OnlineFCS`; this file wires it
 to the simulator, logs, checkpoints, evaluates, plots and exports.
 """
 
@@ -17,22 +17,49 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
-from fuzzyrl.config import check_choice, check_range
-from fuzzyrl.fcs_learner import DONE, FCSParams, Observation, OnlineFCS
-from fuzzyrl.hierarchy import P1_BEHAVIOURS, p1_hflc
+from fuzzyrl.algorithms.online_fcs import (
+    DONE,
+    P1_LEARNED,
+    P1_SONARS,
+    FCSParams,
+    Observation,
+    OnlineFCS,
+    p1_hflc,
+)
+from fuzzyrl.algorithms.online_fcs.hflc import set_learned_consequents_
+from fuzzyrl.config import ConfigError, check_choice, check_range
 from fuzzyrl.runs import RunDir, atomic_write_text, load_checkpoint, save_checkpoint
 
-SONARS = ("LFS", "MFS", "RFS", "LSF", "LSB", "RSF", "RSB")
+
+@dataclass
+class Sweep:
+    """Values of :class:`FCSParams` fields that differ per learner: the population is their
+    product (pm x pc x length_factor) times ``seeds``. An empty list means the ``fcs`` value."""
+
+    pm: list[float] = field(default_factory=list)
+    """values of ``fcs.pm`` (P1 fig 12)"""
+    pc: list[float] = field(default_factory=list)
+    """values of ``fcs.pc`` (P1 fig 12)"""
+    length_factor: list[float] = field(default_factory=list)
+    """values of ``fcs.length_factor`` (P1 fig 13-16)"""
+
+    def __post_init__(self):
+        for v in self.pm:
+            check_range("sweep.pm", v, 0.0, 1.0)
+        for v in self.pc:
+            check_range("sweep.pc", v, 0.0, 1.0)
+        for v in self.length_factor:
+            check_range("sweep.length_factor", v, 0.0, 100.0, low_open=True)
 
 
 @dataclass
 class Config:
-    """P1 on-line learning (experiments 1-3 and 5 of the P1 issue)."""
+    """P1 on-line learning (experiments 1-5); the learner's parameters are ``fcs``."""
 
     maps: list[str] = field(default_factory=lambda: ["p1_complex"])
     """built-in map names or map files; learner i learns in maps[i % len(maps)]"""
     seeds: int = 30
-    """independent learners per GA parameter combination"""
+    """independent learners per sweep cell"""
     seed: int = 0
     """base seed (noise, GA random streams)"""
     steps: int = 60_000
@@ -47,30 +74,13 @@ class Config:
     """std of the start pose (m, rad), keyed per learner"""
     initial: str = "forward"
     """initial consequents of OA/LWF/RWF: forward (M, M), left (L, M) or right (M, L)"""
-    use_ltm: bool = True
-    """long-term memory of rule chunks (experiment 2 switches it off)"""
-    ltm_relapse_tabu: int = 4
-    """after a relapse (a crash within one eq-10 distance of a solved situation) skip chunks that
-    solved one of the last this-many situations (0: off)"""
     beacon: bool = True
     """feed the goal beacon's bearing to goal seeking (false: bearing 0, so goal seeking drives
     straight on; Bonarini's corridor task of P1 fig 24 has no goal beacon)"""
-    pm: list[float] = field(default_factory=lambda: [0.5])
-    """mutation rates (the base of eq 9, or the fixed rates when adaptive_mutation is false)"""
-    pc: list[float] = field(default_factory=lambda: [1.0])
-    """crossover probabilities"""
-    adaptive_mutation: bool = True
-    """eq 9 adaptive mutation"""
-    length_factor: list[float] = field(default_factory=lambda: [1.0])
-    """multipliers of the robot length in eq 9 (P1 fig 13-16)"""
-    stm_size: int = 2000
-    """short-term memory (actions)"""
-    ltm_capacity: int = 2000
-    """long-term memory (chunks)"""
-    fr_iterations: int = 3
-    """GA generations on SB rules before FB + SB"""
-    halve_after: int = 6
-    """generations before eq 10's distance is halved"""
+    fcs: FCSParams = field(default_factory=FCSParams)
+    """the learner's parameters (``fcs.pm=0.3``, ``fcs.use_ltm=false``, ...)"""
+    sweep: Sweep = field(default_factory=Sweep)
+    """per-learner values of ``fcs.pm``, ``fcs.pc``, ``fcs.length_factor`` (``sweep.pm=[0.1,0.5]``)"""
     eval_maps: list[str] = field(default_factory=list)
     """maps to evaluate the learned rule bases on after training (experiment 4)"""
     eval_starts: int = 8
@@ -86,6 +96,7 @@ class Config:
     threads: int = 1
     """torch threads"""
     device: str = "cpu"
+    """torch device of the learners and the simulator ('cpu', 'cuda', 'cuda:1')"""
 
     def __post_init__(self):
         check_range("seeds", self.seeds, 1)
@@ -93,23 +104,23 @@ class Config:
         check_choice("stop", self.stop, ["escape", "first_solve"])
         check_choice("initial", self.initial, ["forward", "left", "right"])
         check_range("max_generations", self.max_generations, 0)
-        for name in ("pm", "pc"):
-            values = getattr(self, name)
-            if not values:
-                raise ValueError(f"{name}: give at least one value")
-            for v in values:
-                check_range(name, v, 0.0, 1.0)
-        for v in self.length_factor:
-            check_range("length_factor", v, 0.0, 100.0, low_open=True)
         if len(self.start_jitter) != 2:
-            raise ValueError(f"start_jitter: expected [metres, radians], got {self.start_jitter}")
+            raise ConfigError(f"start_jitter: expected [metres, radians], got {self.start_jitter}")
+        if not self.maps:
+            raise ConfigError("maps: give at least one map")
         check_range("eval_starts", self.eval_starts, 1)
-        check_range("stm_size", self.stm_size, 10)
-        check_range("ltm_capacity", self.ltm_capacity, 1)
+        check_range("eval_steps", self.eval_steps, 1)
+        check_range("trajectory_learners", self.trajectory_learners, 0)
+        check_range("log_every", self.log_every, 1)
+        check_range("checkpoint_every", self.checkpoint_every, 1)
+
+    def axes(self) -> dict[str, list[float]]:
+        """The sweep's values of pm, pc and length_factor (the ``fcs`` value where not swept)."""
+        return {k: getattr(self.sweep, k) or [getattr(self.fcs, k)] for k in ("pm", "pc", "length_factor")}
 
     def grid(self) -> list[tuple[float, float, float]]:
-        """(pm, pc, length_factor) of every parameter cell."""
-        return list(itertools.product(self.pm, self.pc, self.length_factor))
+        """(pm, pc, length_factor) of every sweep cell."""
+        return list(itertools.product(*self.axes().values()))
 
 
 # ---------------------------------------------------------------------------------- world
@@ -129,7 +140,7 @@ def make_world(config: Config, num: int, maps: list[str], seed: int, members: to
 def observe(sim, beacon: bool = True) -> Observation:
     """The learners' view: P1's seven sonars and the goal bearing (P1 sign: + = goal on the right)."""
     s = sim.state
-    idx = [sim.model.layout.index(n) for n in SONARS]
+    idx = [sim.model.layout.index(n) for n in P1_SONARS]
     bearing = -s.beacon[:, :1] if beacon else torch.zeros_like(s.beacon[:, :1])
     sensors = torch.cat([s.ranges[:, idx], bearing], dim=-1)
     return Observation(sensors, s.bumper.clone(), s.escaped.clone(), s.odometry.clone(), s.pose.clone())
@@ -161,9 +172,10 @@ def jitter_starts(sim, config: Config, seed: int, members: torch.Tensor | None =
     sim.mark()
 
 
-def build_learner(config: Config, P: int, members: torch.Tensor | None = None):
-    """P1's HFLC for P learners and their :class:`OnlineFCS`; learner ``members[i]`` gets the GA
-    parameters of its grid cell (``members // seeds``)."""
+def build_learner(config: Config, robot, P: int, members: torch.Tensor | None = None):
+    """P1's HFLC for P learners and their :class:`OnlineFCS` (``robot``: the world's
+    :class:`RobotConfig`); learner ``members[i]`` gets the parameters of its sweep cell
+    (``members // seeds``)."""
     members = torch.arange(P) if members is None else members
     grid = config.grid()
     cell = members // config.seeds
@@ -171,12 +183,9 @@ def build_learner(config: Config, P: int, members: torch.Tensor | None = None):
     pc = torch.tensor([grid[c][1] for c in cell.tolist()])
     lf = torch.tensor([grid[c][2] for c in cell.tolist()])
     hflc = p1_hflc(batch_shape=(P,), initial=config.initial).to(config.device)
-    params = FCSParams(
-        stm_size=config.stm_size, ltm_capacity=config.ltm_capacity, use_ltm=config.use_ltm, pc=pc, pm=pm,
-        adaptive=config.adaptive_mutation, length_factor=lf, fr_iterations=config.fr_iterations,
-        halve_after=config.halve_after, ltm_relapse_tabu=config.ltm_relapse_tabu,
-    )
-    return hflc, OnlineFCS(hflc, params, seed=config.seed, members=members)
+    learner = OnlineFCS(hflc, config.fcs, robot_width=robot.width, robot_length=robot.length, seed=config.seed,
+                        members=members, per_learner={"pm": pm, "pc": pc, "length_factor": lf})
+    return hflc, learner
 
 
 # ---------------------------------------------------------------------------------- train
@@ -184,7 +193,7 @@ def train(config: Config, run: RunDir) -> dict:
     P = len(config.grid()) * config.seeds
     sim = make_world(config, P, config.maps, config.seed)
     jitter_starts(sim, config, config.seed)
-    hflc, learner = build_learner(config, P)
+    hflc, learner = build_learner(config, sim.model.robot, P)
     start_step, traj = 0, []
     ck = run.checkpoint_path()
     if ck.is_file():  # resume
@@ -297,7 +306,7 @@ def results_table(summary: dict) -> str:
              f"({summary['stop']}) in {summary['steps']} steps", "",
              "| quantity | mean ± sd (n) |", "|---|---|",
              f"| GA generations | {_fmt(summary['generations'])} |"]
-    for n in P1_BEHAVIOURS[:3]:
+    for n in P1_LEARNED:
         lines.append(f"| rules changed, {n} | {_fmt(summary['rules_' + n])} |")
     lines += [f"| LTM hits | {_fmt(summary['ltm_hits'])} |",
               f"| simulated minutes to escape | {_fmt(summary['escape_minutes'])} |", ""]
@@ -330,18 +339,19 @@ def plot_sweep(run: RunDir, config: Config, summary: dict) -> None:
         gens = [c["generations"]["mean"] if c["generations"]["n"] else float("nan") for _, c in pts]
         return xs, gens, [c["solved"] / c["of"] for _, c in pts]
 
-    if len(config.pc) > 1:
+    axes = config.axes()
+    if len(axes["pc"]) > 1:
         curves, solved = {}, {}
-        for pm in config.pm:
-            xs, gens, share = line("pc", {"pm": pm, "length_factor": config.length_factor[0]})
+        for pm in axes["pm"]:
+            xs, gens, share = line("pc", {"pm": pm, "length_factor": axes["length_factor"][0]})
             curves[f"pm {pm}"] = (xs, gens)
             solved[f"pm {pm}"] = (xs, share)
         save_curves(run.plot_path("sweep_pm_pc.png"), curves, "crossover probability pc",
                     "GA generations to pass the turn (solved seeds)", title="P1 fig 12")
         save_curves(run.plot_path("sweep_pm_pc_solved.png"), solved, "crossover probability pc",
                     "share of seeds that passed the turn")
-    if len(config.length_factor) > 1:
-        xs, gens, share = line("length_factor", {"pm": config.pm[0], "pc": config.pc[0]})
+    if len(axes["length_factor"]) > 1:
+        xs, gens, share = line("length_factor", {"pm": axes["pm"][0], "pc": axes["pc"][0]})
         save_curves(run.plot_path("sweep_length_factor.png"), {"generations": (xs, gens), "share solved": (xs, share)},
                     "robot-length factor in eq 9", "", title="P1 fig 13")
 
@@ -404,9 +414,8 @@ def evaluate(run: RunDir, config: Config, map: str | None = None) -> dict:
     sim = make_world(config, n, maps, config.seed + 1)
     jitter_starts(sim, config, config.seed + 1)
     hflc = p1_hflc(batch_shape=(n,), initial=config.initial).to(config.device)
-    lrn = OnlineFCS(hflc, FCSParams())
     member = torch.arange(n) // (S * len(maps))  # which learner each robot runs
-    lrn.set_consequents(cons[member], torch.ones(n, dtype=torch.bool))
+    set_learned_consequents_(hflc, cons[member])
     alive = torch.ones(n, dtype=torch.bool)
     paths = []
     with torch.no_grad():
@@ -461,21 +470,21 @@ def export(run: RunDir, config: Config) -> list[Path]:
     """The HFLC of the first learner that succeeded (else learner 0): TorchScript, torch.export,
     and FLL of each behaviour, under ``policy/``."""
     from fuzzyrl.export import to_exported, to_torchscript
-    from fuzzyrl.io import dump_fll
+    from fuzzyrl.fuzzy.fll import dump_fll
 
     state = load_checkpoint(run.checkpoint_path(), map_location="cpu")["learner"]
     ok = state["escape_step"] >= 0 if config.stop == "escape" else state["solved"] > 0
     i = int(torch.nonzero(ok).flatten()[0]) if bool(ok.any()) else 0
-    hflc = p1_hflc(initial=config.initial)
-    lrn = OnlineFCS(p1_hflc(batch_shape=(1,), initial=config.initial), FCSParams())
-    lrn.set_consequents(state["consequents"][i : i + 1], torch.ones(1, dtype=torch.bool))
-    for name in P1_BEHAVIOURS:
-        hflc.behaviours[name].consequents.copy_(lrn.hflc.behaviours[name].consequents[0])
+    learned = p1_hflc(batch_shape=(1,), initial=config.initial)
+    set_learned_consequents_(learned, state["consequents"][i : i + 1])
+    hflc = p1_hflc(initial=config.initial)  # unbatched, for export
+    for name in hflc.behaviour_names:
+        hflc.behaviours[name].consequents.copy_(learned.behaviours[name].consequents[0])
     example = torch.tensor([[1.0, 1.0, 1.0, 0.5, 0.5, 0.5, 0.5, 0.0]])
     out = [run.policy_path(f"hflc_learner{i}.pt"), run.policy_path(f"hflc_learner{i}.pt2")]
     to_torchscript(hflc, out[0], example=example)
     to_exported(hflc, out[1], example=example.expand(2, 8).contiguous())
-    for name in P1_BEHAVIOURS:
+    for name in hflc.behaviour_names:
         p = run.policy_path(f"{name}_learner{i}.fll")
         atomic_write_text(p, dump_fll(hflc.behaviours[name], name=name))
         out.append(p)

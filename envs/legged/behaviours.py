@@ -260,7 +260,7 @@ class FSMConfig:
         """The Warp FSMParams struct and the tensors its arrays alias (keep them alive)."""
         import warp as wp
 
-        from ..warp_util import view
+        from fuzzyrl.warp_util import view
         from .kernels import FSMParams
 
         table = torch.tensor(
@@ -315,7 +315,7 @@ class AttackerFSM:
         self.state_steps = torch.zeros(N, dtype=torch.int32, device=dev)
         self.behaviour = torch.zeros(N, dtype=torch.int32, device=dev)
         self._fp, self._keep = self.config.params(dev)
-        from ..warp_util import view
+        from fuzzyrl.warp_util import view
 
         self._views = (view(self.state), view(self.state_steps), view(self.behaviour))
         from .kernels_behaviour import fsm_kernel

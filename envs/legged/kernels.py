@@ -20,7 +20,7 @@ in one thread keeps every update race-free without atomics; with R = 1 it is one
 robot. Behaviour-level steps (:mod:`.kernels_behaviour`) loop over primitive steps inside the
 thread until the field's feature state changes, so a temporally extended action is one launch.
 
-All noise comes from :func:`fuzzyrl.envs.warp_util.noise_state` keyed on (seed, robot id, the
+All noise comes from :func:`fuzzyrl.envs.noise.noise_state` keyed on (seed, robot id, the
 robot's step tick, stream), so a robot's noise does not depend on the batch size or device.
 Warp user functions take scalars by value, so the RNG state is threaded through return values.
 
@@ -36,7 +36,9 @@ from __future__ import annotations
 
 import warp as wp
 
-from ..warp_util import init, noise_state
+from fuzzyrl.warp_util import init
+
+from ..noise import noise_state
 
 init()
 # Module options: no adjoints (nothing here is differentiated); no loop unrolling, which keeps

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from ..warp_util import noise_state
+from ..noise import noise_state
 from .kernels import (  # noqa: F401  (names used inside Warp functions)
     CMD_STAND,
     CPU_FLAGS,

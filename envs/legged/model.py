@@ -115,7 +115,7 @@ class SoccerModel:
     """
 
     def __init__(self, config: SoccerConfig, device: torch.device | str = "cpu"):
-        from ..warp_util import torch_device, view
+        from fuzzyrl.warp_util import torch_device, view
 
         self.config = config
         self.device = torch_device(device)
@@ -324,7 +324,7 @@ class SoccerState:
 
     def warp(self):
         """The Warp :class:`SimState` struct of zero-copy views (make once, reuse every launch)."""
-        from ..warp_util import view
+        from fuzzyrl.warp_util import view
         from .kernels import SimState
 
         wp = _wp()

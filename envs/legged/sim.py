@@ -60,7 +60,7 @@ class SoccerSim:
     ):
         import warp as wp
 
-        from ..warp_util import init, torch_device, view, warp_device
+        from fuzzyrl.warp_util import init, torch_device, view, warp_device
         from . import kernels, kernels_behaviour, kernels_reset
 
         init()

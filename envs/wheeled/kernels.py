@@ -25,7 +25,7 @@ One thread per robot. A step is:
 4. **Bookkeeping**: odometry, bumper, collision count, escape test (goal disc, exit boxes),
    step and tick counters.
 
-Noise is keyed on (seed, robot id, tick, stream) through :func:`fuzzyrl.envs.warp_util.noise_state`,
+Noise is keyed on (seed, robot id, tick, stream) through :func:`fuzzyrl.envs.noise.noise_state`,
 so robot ``i`` draws the same numbers in a batch of 8 or of 4096, on CPU or CUDA.
 
 Kernels are specialised at compile time on the footprint and the ray clusters, built on first
@@ -39,7 +39,9 @@ import math
 
 import warp as wp
 
-from ..warp_util import init, noise_state
+from fuzzyrl.warp_util import init
+
+from ..noise import noise_state
 
 __all__ = [
     "step_kernel",

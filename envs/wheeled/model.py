@@ -22,7 +22,7 @@ import numpy as np
 import torch
 import warp as wp
 
-from ..warp_util import init, torch_device, view, warp_device
+from fuzzyrl.warp_util import init, torch_device, view, warp_device
 from .kernels import SKIN, normal_table, padded_rays, ray_clusters
 from .maps import Map, get_map
 from .robot import RobotConfig, SensorLayout, p1_robot, p1_sonar_layout, p4_layout, p4_robot

@@ -1,11 +1,11 @@
 """``FuzzyController``: a batched fuzzy logic controller as an ``nn.Module``.
 
 The module owns the input sets, the output sets, the rule base and its consequents; the maths
-is in :mod:`fuzzyrl.inference`. One controller or a population of ``P`` (``batch_shape=(P,)``)
+is in :mod:`fuzzyrl.fuzzy.inference`. One controller or a population of ``P`` (``batch_shape=(P,)``)
 share the rule structure (antecedents) and each own their parameters and consequents.
 
->>> from fuzzyrl.membership import Variable, triangle
->>> from fuzzyrl.rules import parse_rules
+>>> from fuzzyrl.fuzzy.membership import Variable, triangle
+>>> from fuzzyrl.fuzzy.rules import parse_rules
 >>> err = Variable("err", [triangle("neg", -2, -1, 0), triangle("pos", 0, 1, 2)], (-1, 1))
 >>> out = Variable("u", [triangle("down", -2, -1, 0), triangle("up", 0, 1, 2)], (-1, 1))
 >>> rules = parse_rules("IF err IS neg THEN u IS up\\nIF err IS pos THEN u IS down", [err], [out])
@@ -53,7 +53,7 @@ class FuzzyController(nn.Module):
     Args:
         inputs: input variables with their sets (``I`` of them).
         outputs: output variables (``O``); their sets are needed for named consequents.
-        rules: a :class:`RuleBase`, or rule text in the syntax of :mod:`fuzzyrl.rules`.
+        rules: a :class:`RuleBase`, or rule text in the syntax of :mod:`fuzzyrl.fuzzy.rules`.
         tnorm: ``"min"`` (Mamdani, P0) or ``"product"`` (P1).
         defuzz: ``"weighted_average"`` (height / TSK-0 over each rule's consequent value: the
             peak of its output set, or a number), ``"singleton_coa"`` (max-aggregated heights over

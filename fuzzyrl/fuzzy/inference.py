@@ -126,7 +126,7 @@ def grid_weighted_average(
     ``num = einsum(mu_1, ..., mu_I, Y)`` and ``den = prod_i sum_m mu_im``.
 
     Args:
-        mu: ``[..., N, I, M]`` memberships; sizes: sets per input (rules in :func:`~fuzzyrl.rules.full_grid`
+        mu: ``[..., N, I, M]`` memberships; sizes: sets per input (rules in :func:`~fuzzyrl.fuzzy.rules.full_grid`
             order); y: ``[R, O]`` shared or ``[..., R, O]`` per population member (``population``).
 
     Returns:

@@ -1,4 +1,4 @@
-"""P4's ensemble (fuzzyrl.ensemble): scalings, partitions, eq 15 voting with the U gate, the U
+"""P4's ensemble (fuzzyrl.algorithms.tbf_ensemble.ensemble): scalings, partitions, eq 15 voting with the U gate, the U
 update, mutation where U > 0, the growing subset, determinism and batched == per-run."""
 
 from __future__ import annotations
@@ -8,22 +8,20 @@ import math
 import pytest
 import torch
 
-from fuzzyrl.art import fuzzy_art_predict
-from fuzzyrl.ensemble import (
+from fuzzyrl.algorithms.tbf_ensemble.ensemble import TbfEnsemble, TbfEnsembleParams, scale_inputs
+from fuzzyrl.algorithms.tbf_ensemble.voting import (
     ActiveSubset,
-    TbfEnsemble,
-    TbfEnsembleParams,
     action_segments,
     greedy_policy,
     interval_of,
     mutate_,
     random_partitions,
-    scale_inputs,
     segment_intervals,
     select_segment,
     update_gate_,
     vote_counts,
 )
+from fuzzyrl.art import fuzzy_art_predict
 from fuzzyrl.rng import KeyedRNG
 
 
@@ -89,7 +87,7 @@ def test_vote_counting_with_u_gate_constructed():
 def test_ensemble_act_gate_on_and_off():
     for gate in (True, False):
         params = TbfEnsembleParams(learners=3, subset=3, intervals=2, action_range=(0.0, 1.0), capacity=4, gate=gate)
-        ens = TbfEnsemble(2, 1, params)
+        ens = TbfEnsemble(2, 1, params, period=0.3)
         ens.edges.copy_(torch.tensor([[[0.0, 0.5, 1.0], [0.0, 0.3, 1.0], [0.0, 0.7, 1.0]]]))
         ens.mids, ens.widths = action_segments(ens.edges)
         ens.seg_interval = segment_intervals(ens.edges, ens.mids)
@@ -189,7 +187,7 @@ def _stream(T=120, R=3, M=6, seed=0):
 
 
 def test_mistake_grows_the_subset_and_mutates_by_the_rules():
-    ens = TbfEnsemble(6, 3, _params())
+    ens = TbfEnsemble(6, 3, _params(), period=0.3)
     xs, rs = _stream()
     rs[:, 1] = 0.0  # run 1 never fails
     out = _drive(ens, xs, rs, torch.arange(3))
@@ -198,7 +196,7 @@ def test_mistake_grows_the_subset_and_mutates_by_the_rules():
     assert ens.mistakes.tolist() == mistakes.tolist()
     assert ens.size.tolist() == [min(12, 4 + 2 * int(m)) for m in mistakes]
     # right after a mistake, every state with U > 0 of every active learner holds its greedy interval
-    ens2 = TbfEnsemble(6, 1, _params())
+    ens2 = TbfEnsemble(6, 1, _params(), period=0.3)
     xs2, rs2 = _stream(R=1, seed=3)
     rs2[-1] = -1.0
     _drive(ens2, xs2, rs2, torch.arange(1))
@@ -211,13 +209,13 @@ def test_mistake_grows_the_subset_and_mutates_by_the_rules():
 
 def test_determinism_and_batched_equals_per_run():
     xs, rs = _stream(R=3)
-    a = _drive(TbfEnsemble(6, 3, _params(), seed=7), xs, rs, torch.arange(3))
-    b = _drive(TbfEnsemble(6, 3, _params(), seed=7), xs, rs, torch.arange(3))
+    a = _drive(TbfEnsemble(6, 3, _params(), period=0.3, seed=7), xs, rs, torch.arange(3))
+    b = _drive(TbfEnsemble(6, 3, _params(), period=0.3, seed=7), xs, rs, torch.arange(3))
     assert all(torch.equal(x[i], y[i]) for x, y in zip(a, b) for i in range(3))
     # run 2 alone (first_run=2) is run 2 of the batch
-    solo_ens = TbfEnsemble(6, 1, _params(), seed=7, first_run=2)
+    solo_ens = TbfEnsemble(6, 1, _params(), period=0.3, seed=7, first_run=2)
     solo = _drive(solo_ens, xs, rs, torch.tensor([2]))
-    batch_ens = TbfEnsemble(6, 3, _params(), seed=7)
+    batch_ens = TbfEnsemble(6, 3, _params(), period=0.3, seed=7)
     batch = _drive(batch_ens, xs, rs, torch.arange(3))
     for (s1, a1, m1), (s3, a3, m3) in zip(solo, batch):
         assert torch.equal(s1[0], s3[2]) and torch.equal(a1[0], a3[2]) and torch.equal(m1[0], m3[2])
@@ -225,12 +223,12 @@ def test_determinism_and_batched_equals_per_run():
     assert torch.equal(solo_ens.policy[0], batch_ens.policy[2])
     assert torch.equal(solo_ens.gate[0], batch_ens.gate[2])
     # a different seed gives a different ensemble
-    c = _drive(TbfEnsemble(6, 3, _params(), seed=8), xs, rs, torch.arange(3))
+    c = _drive(TbfEnsemble(6, 3, _params(), period=0.3, seed=8), xs, rs, torch.arange(3))
     assert not all(torch.equal(x[1], y[1]) for x, y in zip(a, c))
 
 
 def test_one_step_mode_runs_and_learns():
-    ens = TbfEnsemble(6, 2, _params(q_update="one_step"))
+    ens = TbfEnsemble(6, 2, _params(q_update="one_step"), period=0.3)
     q0 = ens.q.clone()
     xs, rs = _stream(R=2)
     _drive(ens, xs, rs, torch.arange(2))
@@ -239,7 +237,7 @@ def test_one_step_mode_runs_and_learns():
 
 
 def test_frozen_states_are_art_predictions_and_nothing_learns():
-    ens = TbfEnsemble(6, 2, _params(subset=12))
+    ens = TbfEnsemble(6, 2, _params(subset=12), period=0.3)
     xs, rs = _stream(R=2)
     _drive(ens, xs[:80], rs[:80], torch.arange(2))
     snap = {k: v.clone() for k, v in ens.state_dict().items()}
@@ -264,7 +262,7 @@ def test_learns_a_two_situation_task():
     # a < -0.6 in the first and a > 0.6 in the second (each safe set is 20 % of the range).
     # From random policies all 8 ensembles stop making mistakes within 800 steps.
     R = 8
-    ens = TbfEnsemble(2, R, TbfEnsembleParams(learners=30, subset=10, intervals=5, capacity=8, action_range=(-1.0, 1.0)))
+    ens = TbfEnsemble(2, R, TbfEnsembleParams(learners=30, subset=10, intervals=5, capacity=8, action_range=(-1.0, 1.0)), period=0.3)
     g = torch.Generator().manual_seed(0)
     mask = torch.ones(R, dtype=torch.bool)
     sit = torch.zeros(R, dtype=torch.long)

@@ -6,7 +6,8 @@ import pytest
 import torch
 
 from fuzzyrl import ga
-from fuzzyrl import fcs
+from fuzzyrl.algorithms.online_fcs import blame
+from fuzzyrl.algorithms.online_fcs.memory import LongTermMemory
 from fuzzyrl.rng import KeyedRNG
 
 
@@ -19,23 +20,23 @@ def test_rule_shares_and_blame_on_a_known_firing_pattern():
         ]
     )
     output = contribution.sum(-2)  # [1.0, 1.0] for both
-    share = fcs.rule_shares(contribution, output)
+    share = blame.rule_shares(contribution, output)
     assert share[0].tolist() == pytest.approx([0.0, 0.2, 0.05, 0.2, 0.55])
     fired = contribution.abs().sum(-1) > 0
     learnable = torch.tensor([True, True, True, True, False])
-    blamed = fcs.blame(share, fired, learnable, k=2)
+    blamed = blame.blame(share, fired, learnable, k=2)
     assert sorted(blamed[0].tolist()) == [1, 3]
     assert blamed[1].tolist() == [0, -1]  # only one learnable rule fired
-    literal = fcs.rule_shares(contribution, output, literal=True)
+    literal = blame.rule_shares(contribution, output, literal=True)
     assert literal[0, 1].item() == pytest.approx(0.8)
 
 
 def test_fitness_equations_5_and_6():
     share = torch.tensor([[0.1, 0.4]])
-    assert fcs.first_fitness(share, constant=1.0).tolist() == [pytest.approx([0.9, 0.6])]
+    assert blame.first_fitness(share, constant=1.0).tolist() == [pytest.approx([0.9, 0.6])]
     # improvement of 0.5 m: more contribution, more fitness; degradation reverses it
-    up = fcs.fitness(share, torch.tensor([1.5]), torch.tensor([1.0]))
-    down = fcs.fitness(share, torch.tensor([0.5]), torch.tensor([1.0]))
+    up = blame.fitness(share, torch.tensor([1.5]), torch.tensor([1.0]))
+    down = blame.fitness(share, torch.tensor([0.5]), torch.tensor([1.0]))
     assert up.tolist() == [pytest.approx([1.05, 1.2])] and down.tolist() == [pytest.approx([0.95, 0.8])]
 
 
@@ -80,21 +81,21 @@ def test_crossover_and_mutation():
 @pytest.mark.parametrize(
     "sb, fb, expected",
     [
-        ([1.0, 0.5, 0.8, 0.3], [0, 0, 0, 0], fcs.LEFT),  # k1 > k2 and k3 > k5
-        ([0.5, 1.0, 0.3, 0.8], [0, 0, 0, 0], fcs.RIGHT),  # k2 > k1 and k5 > k3
-        ([1.0, 0.5, 0.4, 0.4], [0, 0, 0, 0], fcs.LEFT),  # k3 == k5: by k1 vs k2
-        ([0.5, 1.0, 0.4, 0.4], [0, 0, 0, 0], fcs.RIGHT),
-        ([1.0, 0.5, 0.3, 0.8], [0.5, 1.0, 0.3, 0.8], fcs.RIGHT),  # SB undecided: FB decides
-        ([1.0, 0.5, 0.3, 0.8], [1.0, 0.5, 0.3, 0.8], fcs.LEFT),  # nothing decides: left
+        ([1.0, 0.5, 0.8, 0.3], [0, 0, 0, 0], blame.LEFT),  # k1 > k2 and k3 > k5
+        ([0.5, 1.0, 0.3, 0.8], [0, 0, 0, 0], blame.RIGHT),  # k2 > k1 and k5 > k3
+        ([1.0, 0.5, 0.4, 0.4], [0, 0, 0, 0], blame.LEFT),  # k3 == k5: by k1 vs k2
+        ([0.5, 1.0, 0.4, 0.4], [0, 0, 0, 0], blame.RIGHT),
+        ([1.0, 0.5, 0.3, 0.8], [0.5, 1.0, 0.3, 0.8], blame.RIGHT),  # SB undecided: FB decides
+        ([1.0, 0.5, 0.3, 0.8], [1.0, 0.5, 0.3, 0.8], blame.LEFT),  # nothing decides: left
     ],
 )
 def test_sensor_narrowed_turn_direction(sb, fb, expected):
-    assert fcs.turn_direction(torch.tensor([sb]), torch.tensor([fb])).tolist() == [expected]
+    assert blame.turn_direction(torch.tensor([sb]), torch.tensor([fb])).tolist() == [expected]
 
 
 def test_situation_distance_equation_10():
     # W = 0.25 m, L = 0.30 m: 0.25 + pi * 0.25 / 2 + 0.30
-    assert fcs.situation_distance(0.25, 0.30) == pytest.approx(0.25 + math.pi * 0.125 + 0.30)
+    assert blame.situation_distance(0.25, 0.30) == pytest.approx(0.25 + math.pi * 0.125 + 0.30)
 
 
 def _chunk(rules, cons):
@@ -106,7 +107,7 @@ def _chunk(rules, cons):
 
 
 def test_ltm_overlap_application_and_queue_order():
-    ltm = fcs.LongTermMemory(1, capacity=4, slots=4)
+    ltm = LongTermMemory(1, capacity=4, slots=4)
     m = torch.tensor([True])
     ltm.store(m, *_chunk([1, 3, 6, 7], [[0, 3], [3, 0], [1, 1], [2, 2]]), difficulty=torch.tensor([5]))
     ltm.store(m, *_chunk([9], [[3, 3]]), difficulty=torch.tensor([1]))
@@ -124,7 +125,7 @@ def test_ltm_overlap_application_and_queue_order():
 
 
 def test_ltm_eviction_by_importance_then_lru():
-    ltm = fcs.LongTermMemory(1, capacity=3, slots=4)
+    ltm = LongTermMemory(1, capacity=3, slots=4)
     m = torch.tensor([True])
     for rule, diff in [(0, 4), (1, 2), (2, 2)]:
         ltm.store(m, *_chunk([rule], [[1, 1]]), difficulty=torch.tensor([diff]))

@@ -1,6 +1,5 @@
 """P1's on-line learner in the simulator: backing, halving, batched == loop, determinism, learning."""
 
-import sys
 from pathlib import Path
 
 import pytest
@@ -8,13 +7,12 @@ import torch
 
 pytest.importorskip("warp")
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "trainers"))
+from fuzzyrl.trainers import online_fcs as T
 
-import online_fcs as T  # noqa: E402
+from fuzzyrl.algorithms.online_fcs.learner import BACK, TRIAL
+from fuzzyrl.config import load_config
 
-from fuzzyrl.config import load_config  # noqa: E402
-from fuzzyrl.fcs_learner import BACK, TRIAL  # noqa: E402
+ROOT = Path(__file__).resolve().parents[2]
 
 RIGHT_TURN = str(ROOT / "configs" / "maps" / "p1_right_turn.json")
 
@@ -24,7 +22,7 @@ def _setup(overrides, members=None):
     members = torch.arange(cfg.seeds * len(cfg.grid())) if members is None else members
     sim = T.make_world(cfg, len(members), cfg.maps, cfg.seed, members)
     T.jitter_starts(sim, cfg, cfg.seed, members)
-    _, learner = T.build_learner(cfg, len(members), members)
+    _, learner = T.build_learner(cfg, sim.model.robot, len(members), members)
     return cfg, sim, learner
 
 

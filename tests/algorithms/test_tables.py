@@ -1,4 +1,4 @@
-"""Time-before-failure tables (fuzzyrl.tables): eq 10-13 conversions, eq 16-17, the backward update."""
+"""Time-before-failure tables (fuzzyrl.algorithms.tbf_ensemble.tbf): eq 10-13 conversions, eq 16-17, the backward update."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 import pytest
 import torch
 
-from fuzzyrl.tables import (
+from fuzzyrl.algorithms.tbf_ensemble.tbf import (
     backward_tbf,
     backward_update_,
     backward_update_literal_,

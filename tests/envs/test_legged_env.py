@@ -136,7 +136,7 @@ def test_behaviour_step_equals_the_loop_of_primitive_steps():
 
 
 def test_parity_with_the_torch_and_numpy_reference_steps():
-    from fuzzyrl.envs.legged.reference import NumpySoccer, TorchSoccer
+    from oracles.legged_reference import NumpySoccer, TorchSoccer
 
     n = 256
     sim = SoccerSim(p0_config(noise=False), num_fields=n)

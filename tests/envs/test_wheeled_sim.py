@@ -31,7 +31,7 @@ from fuzzyrl.envs.wheeled import (
     step,
 )
 from fuzzyrl.envs.wheeled.kernels import SKIN
-from fuzzyrl.envs.wheeled.reference import footprint_overlaps, torch_sense, torch_step
+from oracles.wheeled_reference import footprint_overlaps, torch_sense, torch_step
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 

@@ -15,7 +15,7 @@ from fuzzyrl import (
     parse_rules,
     triangle,
 )
-from fuzzyrl.rules import RuleBase
+from fuzzyrl.fuzzy.rules import RuleBase
 
 DEFUZZ = [
     dict(tnorm="min", defuzz="centroid"),
@@ -73,7 +73,7 @@ def test_free_batch_dims_without_population():
 
 def _free_mask(mfs):
     """Raw entries that change the sets (the kind's tied increments are not free)."""
-    from fuzzyrl.membership import _FREE_INCREMENTS, GAUSSIAN
+    from fuzzyrl.fuzzy.membership import _FREE_INCREMENTS, GAUSSIAN
 
     inc = _FREE_INCREMENTS[mfs.kind].bool()
     free = torch.cat([torch.ones_like(inc[..., :1]), inc], -1)

@@ -4,8 +4,8 @@ import pytest
 import torch
 from fuzzy_cases import reference_controller, reference_points
 
+from fuzzyrl.algorithms.online_fcs import p1_hflc
 from fuzzyrl.export import load_exported, load_torchscript, to_exported, to_torchscript
-from fuzzyrl.hierarchy import p1_hflc
 
 VARIANTS = ["mamdani_centroid", "ts0_prod", "singleton_coa"]
 
@@ -43,7 +43,7 @@ def test_hflc_population_exports(tmp_path):
 @pytest.mark.parametrize("variant", VARIANTS + ["ts0_min"])
 def test_kernel_matches_module(variant):
     pytest.importorskip("warp")
-    from fuzzyrl.kernel import ControllerKernel
+    from fuzzyrl.fuzzy.kernel import ControllerKernel
 
     flc = reference_controller(variant)
     kernel = ControllerKernel(flc)
@@ -58,7 +58,7 @@ def test_kernel_matches_module(variant):
 
 def test_kernel_step_reuses_its_buffer():
     pytest.importorskip("warp")
-    from fuzzyrl.kernel import ControllerKernel
+    from fuzzyrl.fuzzy.kernel import ControllerKernel
 
     flc = reference_controller("mamdani_centroid")
     kernel = ControllerKernel(flc)
@@ -73,7 +73,7 @@ def test_kernel_step_reuses_its_buffer():
 
 def test_kernel_population_and_refresh():
     pytest.importorskip("warp")
-    from fuzzyrl.kernel import ControllerKernel
+    from fuzzyrl.fuzzy.kernel import ControllerKernel
 
     pop = reference_controller("singleton_coa", batch_shape=(6,))
     with torch.no_grad():

@@ -1,4 +1,4 @@
-"""FLL import/export (fuzzyrl.io): fuzzylite's own examples, the reference controller, round
+"""FLL import/export (fuzzyrl.fuzzy.fll): fuzzylite's own examples, the reference controller, round
 trips, and one clear error per unsupported or malformed piece of FLL.
 
 Tolerances: weighted average / singleton COA against pyfuzzylite 1e-12 (same closed form);
@@ -26,12 +26,12 @@ from fuzzyrl import (
     trapezoid,
     triangle,
 )
-from fuzzyrl.io import FllError, dump_fll, load_fll
+from fuzzyrl.fuzzy.fll import FllError, dump_fll, load_fll
 
 fl = pytest.importorskip("fuzzylite")
 
 F64 = torch.float64
-DATA = Path(__file__).parent / "data" / "fuzzy_reference_outputs.json"
+DATA = Path(__file__).resolve().parents[1] / "data" / "fuzzy_reference_outputs.json"
 
 
 def run_fuzzylite(text, x):

@@ -5,7 +5,7 @@ import math
 import pytest
 import torch
 
-from fuzzyrl.hierarchy import P1_BEHAVIOURS, p1_hflc
+from fuzzyrl.algorithms.online_fcs import P1_BEHAVIOURS, p1_hflc
 
 FAR = 3.0  # every sonar far: context = goal seeking only
 

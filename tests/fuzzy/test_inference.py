@@ -6,8 +6,8 @@ import pytest
 import torch
 from fuzzy_cases import reference_controller, reference_data, reference_points, two_rule
 
-from fuzzyrl import inference
-from fuzzyrl import membership as mf
+from fuzzyrl.fuzzy import inference
+from fuzzyrl.fuzzy import membership as mf
 
 # Two-rule controller at (x, y) = (3, 7), worked by hand:
 #   mu_A(3) = (6-3)/(6-2) = 0.75     mu_B(3) = (3-2)/(6-2) = 0.25

@@ -51,8 +51,8 @@ skfuzzy = pytest.importorskip("skfuzzy")
 from skfuzzy import control as skctrl  # noqa: E402
 
 from fuzzyrl import FuzzyController, RuleBase, Variable  # noqa: E402
-from fuzzyrl import membership as mf  # noqa: E402
-from fuzzyrl.io import dump_fll, load_fll  # noqa: E402
+from fuzzyrl.fuzzy import membership as mf  # noqa: E402
+from fuzzyrl.fuzzy.fll import dump_fll, load_fll  # noqa: E402
 
 F64 = torch.float64
 INPUT_KINDS = ("triangle", "trapezoid", "left", "right", "gaussian")
@@ -180,7 +180,7 @@ def _fll_term(name, kind, p):
 
 
 def to_fll(spec, *, defuzzifier, aggregation, implication, default="nan") -> str:
-    """FLL text for pyfuzzylite, written independently of fuzzyrl.io.dump_fll."""
+    """FLL text for pyfuzzylite, written independently of fuzzyrl.fuzzy.fll.dump_fll."""
     out = ["Engine: random"]
     for name, (lo, hi), terms in spec["inputs"]:
         out += [

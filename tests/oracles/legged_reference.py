@@ -18,8 +18,8 @@ import math
 import numpy as np
 import torch
 
-from .config import SoccerConfig
-from .model import SoccerModel
+from fuzzyrl.envs.legged.config import SoccerConfig
+from fuzzyrl.envs.legged.model import SoccerModel
 
 __all__ = ["TorchSoccer", "NumpySoccer"]
 

@@ -18,8 +18,8 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
-from .kernels import SKIN
-from .model import Model
+from fuzzyrl.envs.wheeled.kernels import SKIN
+from fuzzyrl.envs.wheeled.model import Model
 
 __all__ = ["torch_step", "torch_sense", "footprint_overlaps", "NumpyWheeledEnv"]
 

@@ -20,7 +20,7 @@ from fuzzyrl.trainers import ensemble_tbf as tbf
 from fuzzyrl.config import load_config
 from fuzzyrl.runs import RunDir, load_checkpoint
 
-CONFIG = Path(__file__).resolve().parents[1] / "configs" / "p4_eq19.yaml"
+CONFIG = Path(__file__).resolve().parents[2] / "configs" / "p4_eq19.yaml"
 BUDGET = 90.0  # simulated minutes per run
 
 
@@ -85,8 +85,8 @@ def test_config_errors_name_the_key():
 
     with pytest.raises(ConfigError, match="scaling"):
         _config(scaling="eq20")
-    with pytest.raises(ConfigError, match="subset"):
-        _config(learners=10, subset=20)
+    with pytest.raises(ConfigError, match="ensemble.subset"):
+        _config(**{"ensemble.learners": 10, "ensemble.subset": 20})
     with pytest.raises(ConfigError, match="backup_steps"):
         _config(backup_steps=0)
     with pytest.raises(ConfigError, match="backup_escalate"):

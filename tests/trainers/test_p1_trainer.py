@@ -10,7 +10,7 @@ import pytest
 import torch
 
 pytest.importorskip("warp")
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def cli(*args):
@@ -68,12 +68,11 @@ def test_eval_and_export_commands(trained):
     paths = cli("export", str(run)).split()
     ts = next(p for p in paths if p.endswith(".pt"))
     policy = torch.jit.load(ts)
-    from fuzzyrl.fcs_learner import FCSParams, OnlineFCS
-    from fuzzyrl.hierarchy import p1_hflc
+    from fuzzyrl.algorithms.online_fcs.hflc import p1_hflc, set_learned_consequents_
 
     cons = torch.load(run / "checkpoints/last.pt", weights_only=True)["learner"]["consequents"]
     i = int(Path(ts).stem.removeprefix("hflc_learner"))
-    lrn = OnlineFCS(p1_hflc(batch_shape=(1,)), FCSParams())
-    lrn.set_consequents(cons[i : i + 1], torch.ones(1, dtype=torch.bool))
+    hflc = p1_hflc(batch_shape=(1,))
+    set_learned_consequents_(hflc, cons[i : i + 1])
     x = torch.rand(1, 50, 8) * 2
-    assert torch.allclose(policy(x[0]), lrn.hflc(x)[0], atol=1e-6)
+    assert torch.allclose(policy(x[0]), hflc(x)[0], atol=1e-6)

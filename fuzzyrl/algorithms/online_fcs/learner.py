@@ -28,26 +28,30 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
-from . import ga
-from . import fcs
-from .hierarchy import P1_BEHAVIOURS, HierarchicalController
-from .rng import KeyedRNG
+from fuzzyrl import ga
+from fuzzyrl.config import check_range
+from fuzzyrl.fuzzy.hierarchy import HierarchicalController
+from fuzzyrl.rng import KeyedRNG
 
-__all__ = ["FCSParams", "Observation", "OnlineFCS", "FREE", "BACK", "TRIAL", "DONE"]
+from . import blame
+from .hflc import P1_LEARNED, set_learned_consequents_
+from .memory import LongTermMemory
+
+__all__ = ["FCSParams", "PER_LEARNER", "Observation", "OnlineFCS", "FREE", "BACK", "TRIAL", "DONE"]
 
 FREE, BACK, TRIAL, DONE = 0, 1, 2, 3
 _FIRED = 1e-6  # a rule "fired" above this strength
-LEARNED = P1_BEHAVIOURS[:3]  # obstacle avoidance, left and right wall following
+
 
 
 @dataclass
 class FCSParams:
-    """Learning parameters (tensors may be given per learner, ``[P]``)."""
+    """Learning parameters of :class:`OnlineFCS` (the robot's size comes from the world).
 
-    width: float = 0.25
-    """robot width W [m] (FB front distance, eq 10)"""
-    length: float = 0.25
-    """robot length [m] (eq 9 and eq 10's L = max(L1, L2) default)"""
+    ``pc``, ``pm``, ``adaptive`` and ``length_factor`` may differ per learner: pass tensors
+    ``[P]`` in ``OnlineFCS(per_learner=...)`` (a trainer's parameter sweep).
+    """
+
     side_l1: float | None = None
     """L1 [m] for X1 = L1 - W (default: the robot length)"""
     side_l2: float | None = None
@@ -59,17 +63,18 @@ class FCSParams:
     ltm_slots: int = 8
     """rules per chunk"""
     use_ltm: bool = True
+    """try long-term-memory chunks before the GA (P1 experiment 2 switches it off)"""
     ltm_relapse_tabu: int = 4
     """after a *relapse* (a collision within one eq-10 distance of the last solved situation),
     skip chunks that solved one of the last this-many situations: otherwise a few chunks can take
     turns 'solving' the same corner forever (0: off)"""
-    pc: float | Tensor = 1.0
-    """crossover probability"""
-    pm: float | Tensor = 0.5
-    """mutation probability: the base of eq 9, or the fixed rate when adaptive is off"""
-    adaptive: bool | Tensor = True
+    pc: float = 1.0
+    """crossover probability, in [0, 1]"""
+    pm: float = 0.5
+    """mutation probability, in [0, 1]: the base of eq 9, or the fixed rate when adaptive is off"""
+    adaptive: bool = True
     """eq 9 adaptive mutation (else the fixed ``pm``)"""
-    length_factor: float | Tensor = 1.0
+    length_factor: float = 1.0
     """multiplies the robot length in eq 9 (P1 fig 13-16 try 1/3, 1/2, 2)"""
     fitness_constant: float = 1.0
     """Const of eq 5 and 6"""
@@ -83,10 +88,27 @@ class FCSParams:
     """reverse speed [m/s] once the STM's recorded actions are used up"""
     max_backing: float = 2.0
     """FB and SB each stop after this many metres of backing [m]"""
-    repair_direction: bool = True
-    """mirror offspring that turn against the sensor-narrowed direction (P1 step 7)"""
-    literal_eq3: bool = False
-    """use eq 3-4 as printed, 1 - c_r / Y_t, instead of the share c_r / Y_t"""
+
+    def __post_init__(self):
+        for key in ("side_l1", "side_l2"):
+            if getattr(self, key) is not None:
+                check_range(f"fcs.{key}", getattr(self, key), 0.0, 10.0)
+        check_range("fcs.stm_size", self.stm_size, 10)
+        check_range("fcs.ltm_capacity", self.ltm_capacity, 1)
+        check_range("fcs.ltm_slots", self.ltm_slots, 1)
+        check_range("fcs.ltm_relapse_tabu", self.ltm_relapse_tabu, 0)
+        check_range("fcs.pc", self.pc, 0.0, 1.0)
+        check_range("fcs.pm", self.pm, 0.0, 1.0)
+        check_range("fcs.length_factor", self.length_factor, 0.0, 100.0, low_open=True)
+        check_range("fcs.fr_iterations", self.fr_iterations, 0)
+        check_range("fcs.halve_after", self.halve_after, 1)
+        check_range("fcs.min_backing", self.min_backing, 0.0, 10.0)
+        check_range("fcs.back_speed", self.back_speed, 0.0, 10.0, low_open=True)
+        check_range("fcs.max_backing", self.max_backing, 0.0, 100.0, low_open=True)
+
+
+PER_LEARNER = ("pc", "pm", "adaptive", "length_factor")
+"""The :class:`FCSParams` fields that may be given per learner (``OnlineFCS(per_learner=...)``)."""
 
 
 class Observation(NamedTuple):
@@ -114,15 +136,33 @@ class OnlineFCS:
 
     Args:
         hflc: a population :class:`HierarchicalController` with ``batch_shape=(P,)`` (P1's, from
-            :func:`~fuzzyrl.hierarchy.p1_hflc`); its learned behaviours' consequents are edited
+            :func:`~.hflc.p1_hflc`); its learned behaviours' consequents are edited
             in place.
         params: :class:`FCSParams`.
+        robot_width, robot_length: the robot's W and length [m] (the world's; eq 9, 10, backing).
         seed: random seed; ``members`` the learners' global ids (their random streams).
+        per_learner: ``{field: [P] tensor}`` for the fields in :data:`PER_LEARNER` that differ
+            per learner (a parameter sweep in one batch); the others come from ``params``.
     """
 
-    def __init__(self, hflc: HierarchicalController, params: FCSParams, seed: int = 0, members: Tensor | None = None):
+    def __init__(
+        self,
+        hflc: HierarchicalController,
+        params: FCSParams,
+        *,
+        robot_width: float,
+        robot_length: float,
+        seed: int = 0,
+        members: Tensor | None = None,
+        per_learner: dict[str, Tensor] | None = None,
+    ):
         (P,) = hflc.batch_shape
+        per_learner = dict(per_learner or {})
+        unknown = set(per_learner) - set(PER_LEARNER)
+        if unknown:
+            raise ValueError(f"per_learner: {sorted(unknown)} are not among {list(PER_LEARNER)}")
         self.hflc, self.p = hflc, params
+        self.width, self.length = float(robot_width), float(robot_length)
         dev = hflc.default.device
         self.device = dev
         self.P = P
@@ -130,19 +170,20 @@ class OnlineFCS:
         members = torch.arange(P, device=dev) if members is None else members.to(dev)
         self.rng = KeyedRNG(seed, members)
         self.learnable = torch.zeros(self.R, dtype=torch.bool, device=dev)
-        for name in LEARNED:
+        for name in P1_LEARNED:
             b = hflc.behaviour_names.index(name)
             self.learnable[hflc.rule_offsets[b] : hflc.rule_offsets[b + 1]] = True
         f32 = dict(device=dev, dtype=torch.float32)
-        self.pc = _per_member(params.pc, P, torch.float32, dev)
-        self.pm = _per_member(params.pm, P, torch.float32, dev)
-        self.adaptive = _per_member(params.adaptive, P, torch.bool, dev)
-        self.length_factor = _per_member(params.length_factor, P, torch.float32, dev)
-        W = params.width
-        l1 = params.length if params.side_l1 is None else params.side_l1
-        l2 = params.length if params.side_l2 is None else params.side_l2
+        value = {k: per_learner.get(k, getattr(params, k)) for k in PER_LEARNER}
+        self.pc = _per_member(value["pc"], P, torch.float32, dev)
+        self.pm = _per_member(value["pm"], P, torch.float32, dev)
+        self.adaptive = _per_member(value["adaptive"], P, torch.bool, dev)
+        self.length_factor = _per_member(value["length_factor"], P, torch.float32, dev)
+        W = self.width
+        l1 = self.length if params.side_l1 is None else params.side_l1
+        l2 = self.length if params.side_l2 is None else params.side_l2
         self.x1, self.x2 = l1 - W, l2 - W
-        self.base_criterion = fcs.situation_distance(W, max(l1, l2))
+        self.base_criterion = blame.situation_distance(W, max(l1, l2))
         z = lambda *s, **kw: torch.zeros(*s, **(f32 | kw))  # noqa: E731
         L = dict(dtype=torch.long)
         self.phase = torch.zeros(P, dtype=torch.long, device=dev)
@@ -174,7 +215,7 @@ class OnlineFCS:
         self.best_cons = self.base_cons.clone()
         self.best_fit = torch.full((P,), -1.0, **f32)
         self.modified = z(P, self.R, dtype=torch.bool)
-        self.ltm = fcs.LongTermMemory(P, params.ltm_capacity, params.ltm_slots, 2, device=dev)
+        self.ltm = LongTermMemory(P, params.ltm_capacity, params.ltm_slots, 2, device=dev)
         self.ltm_queue = torch.full((P, params.ltm_capacity), -1, device=dev)
         self.ltm_pos = z(P, **L)
         # counters P1 reports
@@ -198,20 +239,14 @@ class OnlineFCS:
 
     def set_consequents(self, cons: Tensor, mask: Tensor) -> None:
         """Write ``cons [P, R, 2]`` into the learned behaviours for the masked learners."""
-        m = mask.view(-1, 1, 1)
-        for b, name in enumerate(self.hflc.behaviour_names):
-            if name not in LEARNED:
-                continue
-            lo, hi = self.hflc.rule_offsets[b], self.hflc.rule_offsets[b + 1]
-            dst = self.hflc.behaviours[name].consequents
-            dst.copy_(torch.where(m, cons[:, lo:hi], dst))
+        set_learned_consequents_(self.hflc, cons, mask)
 
     def rules_changed(self) -> dict[str, Tensor]:
         """Per learned behaviour, ``[P]`` rules whose consequents differ from the start."""
         diff = (self.consequents() != self.initial_cons).any(-1)
         out = {}
         for b, name in enumerate(self.hflc.behaviour_names):
-            if name in LEARNED:
+            if name in P1_LEARNED:
                 out[name] = diff[:, self.hflc.rule_offsets[b] : self.hflc.rule_offsets[b + 1]].sum(-1)
         return out
 
@@ -299,7 +334,7 @@ class OnlineFCS:
 
     def _backing(self, obs: Observation) -> Tensor:
         """Advance FB/SB detection; returns the learners whose situation starts now."""
-        W = self.p.width
+        W = self.width
         s = obs.sensors
         backing = self.phase == BACK
         too_far = obs.odometry - self.back_start >= self.p.max_backing
@@ -326,7 +361,7 @@ class OnlineFCS:
     def _shares(self, sensors: Tensor) -> tuple[Tensor, Tensor]:
         """Shares ``[P, R]`` and fired mask ``[P, R]`` of the current rule bases at ``sensors``."""
         res = self.hflc.infer(sensors.unsqueeze(1))
-        share = fcs.rule_shares(res.contribution[:, 0], res.output[:, 0], literal=self.p.literal_eq3)
+        share = blame.rule_shares(res.contribution[:, 0], res.output[:, 0])
         return share, res.firing[:, 0] > _FIRED
 
     def _start_situation(self, mask: Tensor) -> None:
@@ -335,10 +370,10 @@ class OnlineFCS:
         m1 = mask.unsqueeze(-1)
         self.fb_fired = torch.where(m1, fb_fired, self.fb_fired)
         self.sb_fired = torch.where(m1, sb_fired, self.sb_fired)
-        self.blamed_fb = torch.where(m1, fcs.blame(fb_share, fb_fired, self.learnable), self.blamed_fb)
-        self.blamed_sb = torch.where(m1, fcs.blame(sb_share, sb_fired, self.learnable), self.blamed_sb)
+        self.blamed_fb = torch.where(m1, blame.blame(fb_share, fb_fired, self.learnable), self.blamed_fb)
+        self.blamed_sb = torch.where(m1, blame.blame(sb_share, sb_fired, self.learnable), self.blamed_sb)
         k = [0, 2, 3, 5]  # LFS, RFS, LSF, RSF
-        self.direction = torch.where(mask, fcs.turn_direction(self.sb_sensors[:, k], self.fb_sensors[:, k]), self.direction)
+        self.direction = torch.where(mask, blame.turn_direction(self.sb_sensors[:, k], self.fb_sensors[:, k]), self.direction)
         if self.p.use_ltm:
             blamed = torch.cat([self.blamed_fb, self.blamed_sb], -1)
             candidates = self.ltm.matching(blamed, self.consequents())
@@ -393,8 +428,8 @@ class OnlineFCS:
         pop = (self.sb_fired | (second.unsqueeze(-1) & self.fb_fired)) & self.learnable
         fit = torch.where(
             first.unsqueeze(-1),
-            fcs.first_fitness(share, self.p.fitness_constant),
-            fcs.fitness(share, d_new, self.d_old, self.p.fitness_constant),
+            blame.first_fitness(share, self.p.fitness_constant),
+            blame.fitness(share, d_new, self.d_old, self.p.fitness_constant),
         )
         # targets: FR replaces the two SB-blamed rules; SR the two FB- and two SB-blamed
         targets = torch.cat([self.blamed_sb, torch.where(second.unsqueeze(-1), self.blamed_fb, -1)], -1)  # [P, 4]
@@ -408,14 +443,14 @@ class OnlineFCS:
         point = 1 + (self.rng.uniform((2,), mask) * 3).long()
         c1, c2 = ga.one_point_crossover(code[:, 0::2], code[:, 1::2], do, point)
         kids = torch.stack([c1, c2], 2).reshape(P, 4, 4)
-        pm_eq9 = ga.adaptive_mutation_rate(d_new, self.d_old, self.p.length * self.length_factor, 1.0) * self.pm
+        pm_eq9 = ga.adaptive_mutation_rate(d_new, self.d_old, self.length * self.length_factor, 1.0) * self.pm
         pm = torch.where(self.adaptive & ~first, pm_eq9, self.pm)
         kids = ga.bit_flip_mutation(kids, pm.unsqueeze(-1), self.rng.uniform((4, 4), mask))
         new = ga.decode_bits(kids, 2)  # [P, 4, 2] (left, right) set indices 0..3
-        if self.p.repair_direction:
-            turn = torch.sign(new[..., 1] - new[..., 0])  # + = right wheel faster = turning left
-            wrong = turn * self.direction.unsqueeze(-1) < 0
-            new = torch.where(wrong.unsqueeze(-1), new.flip(-1), new)
+        # offspring that turn against the sensor-narrowed direction are mirrored (choice)
+        turn = torch.sign(new[..., 1] - new[..., 0])  # + = right wheel faster = turning left
+        wrong = turn * self.direction.unsqueeze(-1) < 0
+        new = torch.where(wrong.unsqueeze(-1), new.flip(-1), new)
         ok = mask.unsqueeze(-1) & (targets >= 0)
         pi, ti = torch.nonzero(ok, as_tuple=True)
         cons = cons.clone()
@@ -428,7 +463,7 @@ class OnlineFCS:
         self.sit_gen += mask.long()
         self.generations += mask.long()
         halve = mask & (self.sit_gen % self.p.halve_after == 0)
-        self.criterion = torch.where(halve, (self.criterion / 2).clamp_min(self.p.width), self.criterion)
+        self.criterion = torch.where(halve, (self.criterion / 2).clamp_min(self.width), self.criterion)
 
     def _solve(self, mask: Tensor) -> None:
         dist = torch.where(mask, self.criterion, 0.0)

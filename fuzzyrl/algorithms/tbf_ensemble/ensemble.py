@@ -3,7 +3,7 @@ r"""P4's ensemble of Fuzzy ART learners voting for action intervals (Quintia et 
 ``R`` independent ensembles (runs, seeds) of ``N`` learners each, in one batch. Learner ``l``
 of run ``r`` has its own Fuzzy ART network (its states ``s^l``, vigilance drawn per learner), its
 own random partition ``A^l`` of the action range into ``A`` intervals, a time-before-failure
-table ``Q^l [K, A]`` (:mod:`fuzzyrl.tables`), a control policy ``pi^l [K]`` (an interval per
+table ``Q^l [K, A]`` (:mod:`fuzzyrl.algorithms.tbf_ensemble.tbf`), a control policy ``pi^l [K]`` (an interval per
 state) and a gate ``U^l [K]`` in [0, 1]. Per step:
 
 1. every active learner classifies the input (its ART learns; new states get the policy that
@@ -11,7 +11,7 @@ state) and a gate ``U^l [K]`` in [0, 1]. Per step:
 2. the learners vote (eq 15): action ``a`` gets :math:`\sum_l [a \in \pi^l(s^l)] (1 - U^l(s^l))`
    and the robot executes the most voted action (:func:`vote_counts`, :func:`select_segment`);
 3. records ``(s^l, A^l_{a_t})`` are kept until a negative reward or ``H`` records; then the
-   episode's Tbf update (:func:`fuzzyrl.tables.backward_update_`) and the gate update
+   episode's Tbf update (:func:`fuzzyrl.algorithms.tbf_ensemble.tbf.backward_update_`) and the gate update
    (:func:`update_gate_`) run, and after a mistake each policy is mutated to its greedy choice
    where ``U > 0`` (:func:`mutate_`) and the voting subset grows (:class:`ActiveSubset`).
 
@@ -37,7 +37,7 @@ Choices where P4 is silent (values in :class:`TbfEnsembleParams`, each marked *(
   more records before the end of an episode; the vote weight is ``1 - U`` (eq 15), and after a
   mistake every state with ``U > 0`` of an active learner takes the greedy interval;
 * an episode ends at a negative reward or after 100 records (30 s); its targets come from one
-  backward sweep (see :mod:`fuzzyrl.tables` for how that differs from P4's literal loop);
+  backward sweep (see :mod:`fuzzyrl.algorithms.tbf_ensemble.tbf` for how that differs from P4's literal loop);
 * ``Q`` of every (state, interval) of the ART capacity is drawn in [-1, -0.95] at construction,
   so a new state's policy is greedy in random values (eq 14).
 
@@ -52,23 +52,26 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
-from .art import FuzzyART, fuzzy_art_learn_, fuzzy_art_predict
-from .rng import KeyedRNG
-from .tables import backward_update_, q_one_step_update_
+from fuzzyrl.art import FuzzyART, fuzzy_art_learn_, fuzzy_art_predict
+from fuzzyrl.config import ConfigError, check_choice, check_range
+from fuzzyrl.rng import KeyedRNG
+
+from .tbf import backward_update_, q_one_step_update_
+from .voting import (
+    ActiveSubset,
+    action_segments,
+    greedy_policy,
+    mutate_,
+    random_partitions,
+    segment_intervals,
+    select_segment,
+    update_gate_,
+    vote_counts,
+)
 
 __all__ = [
     "SCALINGS",
     "scale_inputs",
-    "random_partitions",
-    "interval_of",
-    "action_segments",
-    "segment_intervals",
-    "greedy_policy",
-    "vote_counts",
-    "select_segment",
-    "update_gate_",
-    "mutate_",
-    "ActiveSubset",
     "TbfEnsembleParams",
     "TbfEnsemble",
 ]
@@ -97,203 +100,6 @@ def scale_inputs(x: Tensor, scaling: str, max_range: float = 8.0) -> Tensor:
 
 
 # ------------------------------------------------------------------------------ action intervals
-def random_partitions(u: Tensor, low: float, high: float) -> Tensor:
-    """Random partitions of ``[low, high]`` into ``A`` intervals from ``A - 1`` uniform cuts.
-
-    Args:
-        u: ``[..., A - 1]`` uniform [0, 1) draws.
-        low, high: the action range (e.g. rad/s).
-
-    Returns:
-        ``edges [..., A + 1]`` ascending, ``edges[..., 0] = low``, ``edges[..., -1] = high``;
-        interval ``k`` is ``[edges[k], edges[k + 1])`` (the last one closed), P4 eq 8.
-    """
-    cuts = low + (high - low) * u.sort(dim=-1).values
-    lo = torch.full_like(cuts[..., :1], low)
-    hi = torch.full_like(cuts[..., :1], high)
-    return torch.cat([lo, cuts, hi], dim=-1)
-
-
-def interval_of(edges: Tensor, action: Tensor) -> Tensor:
-    """Index of the interval containing ``action``: ``edges [..., A + 1]``, ``action [...]`` -> long ``[...]``.
-
-    Actions outside ``[low, high]`` go to the first or last interval.
-    """
-    inner = edges[..., 1:-1].contiguous()
-    return torch.searchsorted(inner, action.unsqueeze(-1).contiguous(), right=True).squeeze(-1)
-
-
-def action_segments(edges: Tensor) -> tuple[Tensor, Tensor]:
-    """The elementary segments cut by all learners' edges of a run.
-
-    Args:
-        edges: ``[R, N, A + 1]``.
-
-    Returns:
-        ``mids [R, S]`` and ``widths [R, S]`` (``S = N (A - 1) + 1``; zero-width segments
-        where cuts coincide).
-    """
-    r, n, a1 = edges.shape
-    lo, hi = edges[:, :1, 0], edges[:, :1, -1]
-    cuts = edges[:, :, 1:-1].reshape(r, -1).sort(dim=-1).values
-    pts = torch.cat([lo, cuts, hi], dim=-1)  # [R, S + 1]
-    return 0.5 * (pts[:, 1:] + pts[:, :-1]), pts[:, 1:] - pts[:, :-1]
-
-
-def segment_intervals(edges: Tensor, mids: Tensor) -> Tensor:
-    """``[R, N, S]`` long: the interval of learner ``l`` containing segment ``s`` (its midpoint)."""
-    n = edges.shape[1]
-    inner = edges[..., 1:-1].contiguous()
-    return torch.searchsorted(inner, mids.unsqueeze(1).expand(-1, n, -1).contiguous(), right=True)
-
-
-# ------------------------------------------------------------------------------ policies and votes
-def greedy_policy(q: Tensor) -> Tensor:
-    """Eq 11: ``pi*(s) = argmax_k Q(s, A(k))`` for ``q [..., K, A] -> [..., K]`` (ties: lowest k)."""
-    return q.argmax(dim=-1)
-
-
-def vote_counts(choice: Tensor, seg_interval: Tensor, weight: Tensor) -> Tensor:
-    r"""Eq 15's sum for every segment: :math:`\sum_l [s \in \pi^l(s^l)] \, w_l`.
-
-    Args:
-        choice: ``[R, N]`` long, each learner's proposed interval ``pi^l(s^l)`` (any value
-            where ``weight`` is 0).
-        seg_interval: ``[R, N, S]`` from :func:`segment_intervals`.
-        weight: ``[R, N]``: ``1 - U^l(s^l)`` for voters, 0 for learners that do not vote.
-
-    Returns:
-        ``votes [R, S]``.
-    """
-    hit = seg_interval == choice.unsqueeze(-1)
-    return (hit.to(weight.dtype) * weight.unsqueeze(-1)).sum(dim=1)
-
-
-def select_segment(votes: Tensor, widths: Tensor, u: Tensor, secondary: Tensor | None = None,
-                   tol: float = 1e-6) -> Tensor:
-    """The most voted segment of each run; ties at random, with probability proportional to width.
-
-    Args:
-        votes: ``[R, S]``; widths: ``[R, S]`` (> 0 for a segment to be eligible); u: ``[R, S]``
-            uniform [0, 1) draws (Gumbel tie-break).
-        secondary: ``[R, S]`` or None: among segments tied on ``votes``, those with the most
-            ``secondary`` votes win before the random draw (the ensemble passes the ungated
-            counts, so when the gate discards every vote the learners' policies still decide).
-        tol: votes within ``tol`` of the maximum count as tied.
-
-    Returns:
-        ``[R]`` long segment index.
-    """
-    ok = widths > 0
-    ninf = torch.full_like(votes, -torch.inf)
-    best = torch.where(ok, votes, ninf).amax(dim=1, keepdim=True)
-    top = ok & (votes >= best - tol)
-    if secondary is not None:
-        best2 = torch.where(top, secondary, ninf).amax(dim=1, keepdim=True)
-        top &= secondary >= best2 - tol
-    gumbel = -torch.log(-torch.log(u.clamp(1e-7, 1 - 1e-7)))
-    key = torch.where(top, torch.log(widths.clamp_min(1e-30)) + gumbel, ninf)
-    return key.argmax(dim=1)
-
-
-# ------------------------------------------------------------------------------ gate and mutation
-@torch.no_grad()
-def update_gate_(
-    gate: Tensor,
-    states: Tensor,
-    voted: Tensor,
-    length: Tensor,
-    failed: Tensor,
-    *,
-    near: int,
-    far: int,
-    up: float,
-    down: float,
-    mask: Tensor | None = None,
-) -> Tensor:
-    """P4's U update at the end of an episode, in place.
-
-    A learner "voted for the executed action" at a record when its policy's interval contained
-    it (``voted``; gated learners included, their proposal is still compared). With ``d`` the
-    records from a record to the episode's newest (0 for the newest):
-
-    * ``d >= far`` (far from any failure, in failed and timed-out episodes): ``U -= down``;
-    * ``d < near`` in a failed episode (just before the failure): ``U += up``;
-    * otherwise, and where the learner did not vote for the executed action: unchanged.
-
-    Decreases are applied before increases; ``U`` is clipped to [0, 1] after each.
-
-    Args:
-        gate: ``[P, K]`` ``U`` values.
-        states: ``[P, H]`` long (< 0: learner inactive at that record); voted: ``[P, H]`` bool.
-        length: ``[P]`` records; failed: ``[P]`` bool.
-        near, far: record counts (``near <= far``); up, down: steps in [0, 1].
-        mask: ``[P]`` bool, learners whose episode ends now.
-
-    Returns:
-        ``gate``.
-    """
-    p, h = states.shape
-    d = length.unsqueeze(1) - 1 - torch.arange(h, device=states.device)  # [P, H]
-    ok = voted & (states >= 0) & (d >= 0)
-    if mask is not None:
-        ok &= mask.unsqueeze(1)
-    idx = states.clamp_min(0)
-    dec = torch.zeros_like(gate).scatter_add_(1, idx, (ok & (d >= far)).to(gate.dtype))
-    inc = torch.zeros_like(gate).scatter_add_(1, idx, (ok & (d < near) & failed.unsqueeze(1)).to(gate.dtype))
-    gate.sub_(down * dec).clamp_(0.0, 1.0)
-    gate.add_(up * inc).clamp_(0.0, 1.0)
-    return gate
-
-
-@torch.no_grad()
-def mutate_(policy: Tensor, q: Tensor, gate: Tensor, mask: Tensor | None = None) -> Tensor:
-    """After a mistake: ``pi(s) <- pi*(s)`` wherever ``U(s) > 0`` (P4 sec. II-C), in place.
-
-    Args:
-        policy: ``[P, K]`` long; q: ``[P, K, A]``; gate: ``[P, K]``.
-        mask: ``[P]`` bool, learners that mutate now (default all).
-
-    Returns:
-        ``[P]`` long: entries whose interval changed.
-    """
-    where = gate > 0
-    if mask is not None:
-        where &= mask.unsqueeze(1)
-    new = torch.where(where, greedy_policy(q), policy)
-    changed = (new != policy).sum(dim=1)
-    policy.copy_(new)
-    return changed
-
-
-class ActiveSubset:
-    """The learners that vote and learn: a random join order per run and a size per run.
-
-    ``rank [R, N]`` is each learner's place in its run's join order (a keyed random
-    permutation); learners with ``rank < size`` are active. :meth:`grow` adds the next ones.
-    """
-
-    def __init__(self, rank: Tensor, size: Tensor):
-        self.rank, self.size = rank, size
-
-    @classmethod
-    def random(cls, rng: KeyedRNG, num_learners: int, initial: int) -> ActiveSubset:
-        u = rng.uniform((num_learners,))  # [R, N]
-        rank = u.argsort(dim=1, stable=True).argsort(dim=1, stable=True)
-        size = torch.full((u.shape[0],), min(initial, num_learners), dtype=torch.long, device=u.device)
-        return cls(rank, size)
-
-    @property
-    def mask(self) -> Tensor:
-        """``[R, N]`` bool: active learners."""
-        return self.rank < self.size.unsqueeze(1)
-
-    def grow(self, where: Tensor, k: int) -> None:
-        """Add ``k`` learners (the next in the join order, capped at ``N``) to the runs in ``where [R]``."""
-        n = self.rank.shape[1]
-        self.size.copy_(torch.where(where, (self.size + k).clamp_max(n), self.size))
-
-
 # ------------------------------------------------------------------------------ the learner
 @dataclass
 class TbfEnsembleParams:
@@ -320,8 +126,6 @@ class TbfEnsembleParams:
     """``beta_L``, Q learning rate (P4: 0.25)"""
     lam: float = 0.5
     """``lambda`` of the backward Tbf recursion (P4: 0.5)"""
-    period: float = 0.3
-    """``T``, control period (s) (P4: 0.3)"""
     q_init: tuple[float, float] = (-1.0, -0.95)
     """initial Q range (P4: [-1, -0.95])"""
     q_update: str = "episode"
@@ -342,21 +146,31 @@ class TbfEnsembleParams:
     """``U`` decrease *(choice)*"""
 
     def __post_init__(self):
-        if not (1 <= self.subset <= self.learners):
-            raise ValueError(f"subset: {self.subset} is not in [1, learners={self.learners}]")
-        if self.intervals < 2:
-            raise ValueError(f"intervals: {self.intervals} < 2")
+        check_range("ensemble.learners", self.learners, 2)
+        check_range("ensemble.subset", self.subset, 1, self.learners)
+        check_range("ensemble.grow", self.grow, 0)
+        check_range("ensemble.intervals", self.intervals, 2)
+        check_range("ensemble.capacity", self.capacity, 1)
+        check_range("ensemble.art_beta", self.art_beta, 0.0, 1.0)
+        check_range("ensemble.beta_l", self.beta_l, 0.0, 1.0, low_open=True)
+        check_range("ensemble.lam", self.lam, 0.0, 1.0)
+        check_range("ensemble.episode_steps", self.episode_steps, 1)
+        check_range("ensemble.gate_up", self.gate_up, 0.0, 1.0)
+        check_range("ensemble.gate_down", self.gate_down, 0.0, 1.0)
+        for key in ("action_range", "rho", "q_init"):
+            for v in getattr(self, key):
+                check_range(f"ensemble.{key}", v)  # finite numbers
         lo, hi = self.action_range
         if not hi > lo:
-            raise ValueError(f"action_range: expected (low, high) with high > low, got {self.action_range}")
+            raise ConfigError(f"ensemble.action_range: expected (low, high) with high > low, got {list(self.action_range)}")
         if not (0 <= self.rho[0] <= self.rho[1] <= 1):
-            raise ValueError(f"rho: expected 0 <= low <= high <= 1, got {self.rho}")
+            raise ConfigError(f"ensemble.rho: expected 0 <= low <= high <= 1, got {list(self.rho)}")
         if not (-1 <= self.q_init[0] <= self.q_init[1] < 0):
-            raise ValueError(f"q_init: expected -1 <= low <= high < 0, got {self.q_init}")
-        if self.q_update not in ("episode", "one_step"):
-            raise ValueError(f"q_update: {self.q_update!r} is not one of 'episode', 'one_step'")
+            raise ConfigError(f"ensemble.q_init: expected -1 <= low <= high < 0, got {list(self.q_init)}")
+        check_choice("ensemble.q_update", self.q_update, ["episode", "one_step"])
         if not (0 <= self.gate_near <= self.gate_far):
-            raise ValueError(f"gate_near, gate_far: expected 0 <= near <= far, got {self.gate_near}, {self.gate_far}")
+            raise ConfigError(f"ensemble.gate_near, ensemble.gate_far: expected 0 <= near <= far, "
+                              f"got {self.gate_near}, {self.gate_far}")
 
 
 class TbfEnsemble(nn.Module):
@@ -366,6 +180,7 @@ class TbfEnsemble(nn.Module):
         num_inputs: ``M``, scaled sensor inputs in [0, 1].
         runs: ``R``.
         params: :class:`TbfEnsembleParams`.
+        period: ``T``, the control period [s] of the world the ensemble drives (P4: 0.3).
         seed: base seed; first_run: global index of run 0 (keys the random streams, so a run
             is the same in any batch).
 
@@ -374,10 +189,11 @@ class TbfEnsemble(nn.Module):
     all learning (for evaluation).
     """
 
-    def __init__(self, num_inputs: int, runs: int, params: TbfEnsembleParams, *, seed: int = 0,
+    def __init__(self, num_inputs: int, runs: int, params: TbfEnsembleParams, *, period: float, seed: int = 0,
                  first_run: int = 0, device: str | torch.device = "cpu"):
         super().__init__()
         p = self.params = params
+        self.period = float(period)  # T [s], the world's control period (P4: 0.3)
         R, N, K, A, H = runs, p.learners, p.capacity, p.intervals, p.episode_steps
         self.R, self.N = R, N
         self.seed, self.first_run = int(seed), int(first_run)
@@ -548,7 +364,7 @@ class TbfEnsemble(nn.Module):
         fail_run = mistake.index_select(0, runs)
         failed = fail_run.unsqueeze(1).expand(E, N).reshape(-1)
         if p.q_update == "episode":
-            backward_update_(q, states, actions, length, failed, beta=p.beta_l, lam=p.lam, period=p.period, mask=lm)
+            backward_update_(q, states, actions, length, failed, beta=p.beta_l, lam=p.lam, period=self.period, mask=lm)
         update_gate_(gate, states, voted, length, failed, near=p.gate_near, far=p.gate_far, up=p.gate_up,
                      down=p.gate_down, mask=lm)
         changed = mutate_(policy, q, gate, lm & failed)  # after a mistake: pi <- pi* where U > 0
