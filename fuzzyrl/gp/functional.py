@@ -251,14 +251,6 @@ def _rows(t: Tensor, index: Tensor) -> Tensor:
     return t[torch.arange(t.shape[0], device=t.device), index]
 
 
-def _put_rows(t: Tensor, index: Tensor, value: Tensor, where: Tensor) -> None:
-    """In place ``t[p, index[p]] = value[p]`` where ``where[p]`` (others keep their row)."""
-    ar = torch.arange(t.shape[0], device=t.device)
-    old = t[ar, index]
-    w = where.view(-1, *([1] * (old.dim() - 1)))
-    t[ar, index] = torch.where(w, value, old)
-
-
 def sogp_insert(state: SOGPState, x: Tensor, y: Tensor, lengthscale: Tensor, noise: Tensor, *,
                 mask: Tensor | None = None, novelty_threshold: float = 0.0,
                 inplace: bool = False) -> tuple[SOGPState, SOGPInsertInfo]:
@@ -288,57 +280,56 @@ def sogp_insert(state: SOGPState, x: Tensor, y: Tensor, lengthscale: Tensor, noi
         count = count.clone()
     n_models, cap, _ = basis.shape
     dtype = c_inv.dtype
+    ar = torch.arange(n_models, device=c_inv.device)
+    slots = torch.arange(cap, device=c_inv.device)
     k = rbf(x.unsqueeze(-2), basis, lengthscale).squeeze(-2)  # [P, S]
-    q = torch.bmm(c_inv, k.unsqueeze(-1)).squeeze(-1)  # [P, S]; zero in unused slots
+    q = torch.bmm(k.unsqueeze(-2), c_inv).squeeze(-2)  # [P, S] = Q k (Q symmetric); 0 if unused
     pred = torch.bmm(k.unsqueeze(-2), alpha).squeeze(-2)  # [P, O]
     latent = (1.0 - (k * q).sum(-1)).clamp_min(0.0)  # [P]
     var_new = noise + latent  # [P] = 1 / gamma (eq 8): the new point's score
 
     # eq 11 on the augmented inverse: M_ii = Q_ii + gamma q_i^2
-    diag = c_inv.diagonal(0, -2, -1)
-    active = active_mask(count, cap)
-    score = torch.where(active, 1.0 / (diag + q * q / var_new.unsqueeze(-1)),
-                        torch.full_like(diag, math.inf))
-    j = score.argmin(-1)  # [P] lowest stored point
-    s_min = score.gather(-1, j.unsqueeze(-1)).squeeze(-1)
+    active = slots < count.unsqueeze(-1)  # [P, S]
+    score = (1.0 / (c_inv.diagonal(0, -2, -1) + q * q / var_new.unsqueeze(-1)))
+    score = score.masked_fill_(~active, math.inf)
+    s_min, j = score.min(-1)  # [P] lowest stored point (first on ties)
     full = count >= cap
     want = latent >= novelty_threshold
     if mask is not None:
         want = want & mask
     replace = full & want & (s_min <= var_new)
-    append = ~full & want
-    do = replace | append
+    do = want & (replace | ~full)
     slot = torch.where(full, j, count.clamp(max=cap - 1))
+    hot = slots == slot.unsqueeze(-1)  # [P, S]
 
     # remove j (reverse eq 7-10) where replace, folded with the insert into slot
-    a = _rows(c_inv, j)  # [P, S]  Q[:, j] (= row j, Q symmetric)
-    a_j = a.gather(-1, j.unsqueeze(-1)).squeeze(-1)
-    q_j = q.gather(-1, j.unsqueeze(-1)).squeeze(-1)
-    alpha_j = _rows(alpha, j)  # [P, O]
-    c1 = torch.where(replace, -1.0 / torch.where(replace, a_j, 1.0), 0.0)  # [P]
-    q2 = q + (c1 * q_j).unsqueeze(-1) * a  # q' = q - a q_j / a_j
-    var2 = var_new - c1 * q_j * q_j  # 1 / gamma' = var_new + q_j^2 / a_j
-    pred2 = pred + (c1 * q_j).unsqueeze(-1) * alpha_j  # y' = y_hat - q_j alpha_j / a_j
-    gamma = torch.where(do, 1.0 / var2, 0.0)  # [P]
-    u = q2 - F.one_hot(slot, cap).to(dtype)  # [P, S]
+    a = c_inv[ar, j]  # [P, S]  Q[:, j] (= row j, Q symmetric)
+    a_j = a[ar, j]
+    q_j = q[ar, j]
+    alpha_j = alpha[ar, j]  # [P, O]
+    c1 = -replace.to(dtype) / torch.where(replace, a_j, 1.0)  # [P] -1 / a_j, or 0
+    cq = c1 * q_j
+    q2 = torch.addcmul(q, cq.unsqueeze(-1), a)  # q' = q - a q_j / a_j
+    var2 = var_new - cq * q_j  # 1 / gamma' = var_new + q_j^2 / a_j
+    pred2 = torch.addcmul(pred, cq.unsqueeze(-1), alpha_j)  # y' = y_hat - q_j alpha_j / a_j
+    gamma = do.to(dtype) / var2  # [P]
     r = y - pred2  # [P, O]
+    g = gamma.unsqueeze(-1)
 
-    uu = torch.stack([a, u], dim=-1)  # [P, S, 2]
+    uu = torch.stack([a, q2 - hot.to(dtype)], dim=-1)  # [P, S, 2]: a and u = q' - e_slot
     w = torch.stack([c1, gamma], dim=-1)  # [P, 2]
     c_inv.baddbmm_(uu * w.unsqueeze(-2), uu.transpose(-1, -2))
-    alpha.baddbmm_(uu, torch.stack([c1.unsqueeze(-1) * alpha_j, -gamma.unsqueeze(-1) * r], -2))
+    alpha.baddbmm_(uu, torch.stack([c1.unsqueeze(-1) * alpha_j, -g * r], -2))
 
     # the new point's row and column, exactly (eq 7-9), over what rounding left there
-    row = -gamma.unsqueeze(-1) * q2
-    row = torch.where(F.one_hot(slot, cap).bool(), gamma.unsqueeze(-1), row)
-    _put_rows(c_inv, slot, row, do)
-    ar = torch.arange(n_models, device=c_inv.device)
-    col = c_inv[ar, slot]  # now the new row where do, the old one elsewhere
-    c_inv[ar, :, slot] = col
-    _put_rows(alpha, slot, gamma.unsqueeze(-1) * r, do)
-    _put_rows(basis, slot, x.to(basis.dtype), do)
-    _put_rows(targets, slot, y.to(targets.dtype), do)
-    count += append.to(count.dtype)
+    d1 = do.unsqueeze(-1)
+    row = torch.where(d1, torch.where(hot, g, -g * q2), c_inv[ar, slot])
+    c_inv[ar, slot] = row
+    c_inv[ar, :, slot] = row
+    alpha[ar, slot] = torch.where(d1, g * r, alpha[ar, slot])
+    basis[ar, slot] = torch.where(d1, x.to(basis.dtype), basis[ar, slot])
+    targets[ar, slot] = torch.where(d1, y.to(targets.dtype), targets[ar, slot])
+    count += (do & ~full).to(count.dtype)
     info = SOGPInsertInfo(inserted=do, removed=torch.where(replace, j, -1), slot=slot,
                           variance=var_new)
     return SOGPState(basis, targets, alpha, c_inv, count), info
