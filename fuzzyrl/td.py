@@ -49,6 +49,8 @@ tensor(0.)
 
 from __future__ import annotations
 
+import functools
+
 import torch
 from torch import Tensor, nn
 
@@ -161,14 +163,6 @@ def _check_transition(q, s, a, r, s_next, done, alpha, gamma, k, mask, shape=Non
         _check_k(k, P)
 
 
-def _col(x: Scalar, like: Tensor) -> Scalar:
-    """A float stays a float; a [P] (or []) tensor becomes [P, 1, 1] in ``like``'s dtype."""
-    if isinstance(x, Tensor):
-        x = x.to(like.dtype)
-        return x.reshape(-1, 1, 1) if x.dim() else x
-    return x
-
-
 def _vec(x: Scalar, like: Tensor) -> Scalar:
     return x.to(like.dtype) if isinstance(x, Tensor) else x
 
@@ -183,6 +177,37 @@ def _gamma_k(gamma: Scalar, k, like: Tensor) -> Scalar:
 
 
 # --------------------------------------------------------------------------- core maths
+#
+# The tables are addressed through flat offsets into the contiguous [P, S, A] storage
+# (``take`` / ``index_select`` / ``index_fill_``): at P = 1024, S x A = 80 each advanced-indexing
+# op costs several times these, and one update is ~20 small ops, so op count and op kind are
+# the cost. Arithmetic is done in the reference's order (tests/oracles/td_reference.py) with
+# no fused multiply-add (``add(alpha=)`` and ``addcmul`` use FMA on CPU), so float64 tables
+# agree with the plain per-step reference bit for bit.
+
+
+@functools.lru_cache(maxsize=32)
+def _bases(P: int, S: int, A: int, device: torch.device) -> tuple[Tensor, Tensor]:
+    """``p S A`` and ``p S`` for p < P (read-only; cached: two fewer ops per update)."""
+    return torch.arange(0, P * S * A, S * A, device=device), torch.arange(
+        0, P * S, S, device=device
+    )
+
+
+def _index(q: Tensor, s: Tensor, a: Tensor, s_next: Tensor) -> tuple[Tensor, Tensor]:
+    """Flat offsets of (p, s, a) in ``q.view(-1)`` and rows of (p, s_next) in ``q.view(-1, A)``."""
+    P, S, A = q.shape
+    base_sa, base_s = _bases(P, S, A, q.device)
+    return torch.add(a, s, alpha=A).add_(base_sa), base_s + s_next
+
+
+def _td(
+    q: Tensor, idx: Tensor, r: Tensor, row_next: Tensor, done: Tensor, gamma: Scalar, k
+) -> Tensor:
+    """delta = r + gamma^k max_b q[s_next, b] (0 where done) - q[s, a], as a new [P] tensor."""
+    v = q.view(-1, q.shape[-1]).index_select(0, row_next).amax(-1).masked_fill_(done, 0.0)
+    v.mul_(_gamma_k(gamma, k, q))
+    return v.add_(r.to(q.dtype)).sub_(q.view(-1).take(idx))  # (r + gk v) - q_sa
 
 
 def td_error(
@@ -201,12 +226,17 @@ def td_error(
     discounted within it, see :func:`smdp_accumulate`), ``done: [P]`` bool (terminal: no
     bootstrap), ``k``: int or ``[P]`` long, the decision's length in ticks. No validation.
     """
-    p = torch.arange(q.shape[0], device=q.device)
-    v_next = torch.where(done, 0.0, q[p, s_next].amax(-1))
-    # the order of operations is the reference's (tests/oracles/td_reference.py), so float64
-    # tables agree bit for bit
-    target = r.to(q.dtype) + _gamma_k(gamma, k, q) * v_next
-    return target - q[p, s, a]
+    q = q.contiguous()
+    idx, row_next = _index(q, s, a, s_next)
+    return _td(q, idx, r, row_next, done, gamma, k)
+
+
+def _out(x: Tensor, inplace: bool, name: str) -> Tensor:
+    if not inplace:
+        return x.clone(memory_format=torch.contiguous_format)
+    if not x.is_contiguous():
+        raise ValueError(f"{name} must be contiguous for inplace=True")
+    return x
 
 
 def q_learning_update(
@@ -235,18 +265,19 @@ def q_learning_update(
         alpha: learning rate in (0, 1]; gamma: discount in [0, 1] (floats or ``[P]``).
         k: int or ``[P]`` long >= 1, ticks the decision took (bootstrap discount gamma^k).
         mask: ``[P]`` bool, learners whose decision ended now (others unchanged); None = all.
-        inplace: update ``q`` in place (and return it).
-        check: validate shapes, dtypes, index and parameter ranges (a few host syncs).
+        inplace: update ``q`` (contiguous) in place and return it.
+        check: validate shapes, dtypes, index and parameter ranges (a few host syncs; pass
+            False in a hot loop once the inputs are known to be right).
     """
     if check:
         _check_transition(q, s, a, r, s_next, done, alpha, gamma, k, mask)
-    delta = td_error(q, s, a, r, s_next, done, gamma, k)
-    step = _vec(alpha, q) * delta
+    out = _out(q, inplace, "q")
+    idx, row_next = _index(out, s, a, s_next)
+    step = _td(out, idx, r, row_next, done, gamma, k).mul_(_vec(alpha, out))
     if mask is not None:
-        step = torch.where(mask, step, 0.0)
-    p = torch.arange(q.shape[0], device=q.device)
-    out = q if inplace else q.clone()
-    out[p, s, a] = q[p, s, a] + step
+        step.masked_fill_(~mask, 0.0)
+    flat = out.view(-1)
+    flat.index_copy_(0, idx, flat.take(idx).add_(step))  # q_sa + alpha delta
     return out
 
 
@@ -285,7 +316,7 @@ def q_lambda_update(
             :func:`is_greedy` on the values it was chosen from), which cuts earlier traces.
         truncated: ``[P]`` bool, the episode ended by a time limit: bootstrap kept, traces
             cleared. None = no truncation.
-        inplace: update ``q`` and ``e`` in place.
+        inplace: update ``q`` and ``e`` (contiguous) in place.
         check: validate as :func:`q_learning_update` does, plus e, lam, greedy_taken, truncated.
     """
     if check:
@@ -300,28 +331,27 @@ def q_lambda_update(
         if truncated is not None:
             _check_vec("truncated", truncated, [P], "bool")
     P = q.shape[0]
-    p = torch.arange(P, device=q.device)
-    delta = td_error(q, s, a, r, s_next, done, gamma, k)
-    step = _vec(alpha, q) * delta
-    gk = _gamma_k(gamma, k, q)
-    decay = gk * _vec(lam, q)  # float or [P]
-    if not isinstance(decay, Tensor):
-        decay = torch.full((P,), decay, dtype=q.dtype, device=q.device)
+    out_q, out_e = _out(q, inplace, "q"), _out(e, inplace, "e")
+    idx, row_next = _index(out_q, s, a, s_next)
+    step = _td(out_q, idx, r, row_next, done, gamma, k).mul_(_vec(alpha, q))
+    # trace decay after the update: gamma^k lam, 0 at the end of an episode
     ended = done if truncated is None else done | truncated
-    decay = torch.where(ended, 0.0, decay)
-
-    out_e = e if inplace else e.clone()
-    if greedy_taken is not None:
-        cut = ~greedy_taken if mask is None else mask & ~greedy_taken
-        out_e.mul_(torch.where(cut, 0.0, 1.0).to(q.dtype).view(P, 1, 1))
-    if mask is None:
-        out_e[p, s, a] = 1.0
+    decay = _gamma_k(gamma, k, q) * _vec(lam, q)  # float or [P]
+    if isinstance(decay, Tensor):
+        decay = decay.masked_fill(ended, 0.0)
     else:
-        step = torch.where(mask, step, 0.0)
-        out_e[p, s, a] = torch.where(mask, 1.0, out_e[p, s, a])
-        decay = torch.where(mask, decay, 1.0)
-    out_q = q if inplace else q.clone()
-    # q + (alpha delta) e, then e * (gamma^k lam): two roundings each, the reference's order
+        decay = torch.full((P,), decay, dtype=q.dtype, device=q.device).masked_fill_(ended, 0.0)
+    if greedy_taken is not None:  # Watkins: cut before e(s, a) = 1
+        cut = ~greedy_taken if mask is None else mask & ~greedy_taken
+        out_e.masked_fill_(cut.view(P, 1, 1), 0.0)
+    flat_e = out_e.view(-1)
+    if mask is None:
+        flat_e.index_fill_(0, idx, 1.0)
+    else:
+        step.masked_fill_(~mask, 0.0)
+        flat_e.index_copy_(0, idx, flat_e.take(idx).masked_fill_(mask, 1.0))
+        decay = decay.masked_fill(~mask, 1.0)
+    # q + e (alpha delta), then e (gamma^k lam): the reference's order, no FMA
     out_q.add_(out_e * step.view(P, 1, 1))
     out_e.mul_(decay.view(P, 1, 1))
     return out_q, out_e
