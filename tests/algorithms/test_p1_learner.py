@@ -49,7 +49,7 @@ def test_first_and_second_backing_distances():
 
     _run(cfg, sim, learner, 400, watch)
     fb_dist, front = events["fb"]
-    W = learner.p.width
+    W = learner.width
     assert fb_dist >= learner.p.min_backing and front >= W - 0.02
     # backing totals FB + 2 FB = 3 FB, to within one 0.1 s step of backing (<= 0.03 m)
     assert events["sb_odo"] - events["crash_odo"] == pytest.approx(3 * fb_dist, abs=0.035)
@@ -68,7 +68,7 @@ def test_situation_distance_halves_every_six_generations():
         seen.append(float(learner.criterion[0]))
     base = learner.base_criterion
     assert seen[4] == pytest.approx(base) and seen[5] == pytest.approx(base / 2)  # after generation 6
-    assert seen[11] == pytest.approx(max(base / 4, learner.p.width))  # after 12
+    assert seen[11] == pytest.approx(max(base / 4, learner.width))  # after 12
     assert float(learner.criterion[1]) == pytest.approx(base)  # the unmasked learner untouched
 
 
@@ -99,7 +99,11 @@ def test_phases_cover_backing_and_trials():
     seen = set()
     _run(cfg, sim, learner, 600, lambda t, obs: seen.update(learner.phase.tolist()))
     assert {BACK, TRIAL} <= seen
-    assert int(learner.generations.sum()) > 0 and len(learner.trials) > 0
+    for i in range(learner.P):  # one trial record per finished GA generation, numbered 1, 2, ...
+        gens = [tr["generation"] for tr in learner.trials if tr["learner"] == i and tr["kind"] == "ga"]
+        assert len(gens) >= 1 and gens == list(range(1, len(gens) + 1))
+        running = int(learner.phase[i]) == TRIAL  # a generation under trial is counted, not recorded
+        assert int(learner.generations[i]) in ((len(gens), len(gens) + 1) if running else (len(gens),))
 
 
 @pytest.mark.slow
