@@ -8,7 +8,8 @@ replacing traces in the naive (uncut) form that P2 states and MushroomRL impleme
 0.1, gamma = 0.9, lam = 0.9. The stream is random: every learner gets one transition per step
 (uniform s, a, s_next; normal r; terminal with probability 0.05, which clears the traces).
 
-Rows (updates/s = learner transitions applied per second, wall time):
+Rows (updates/s = learner transitions applied per second, by wall time and by process CPU
+time; the box is shared, and CPU time leaves out the time spent waiting for a core):
 
 * ``fuzzyrl`` -- :func:`fuzzyrl.td.q_lambda_update` in place on ``[P, S, A]`` tensors, float32
   and float64, with input validation off (``check=False``, the hot-loop setting) and on;
@@ -86,15 +87,15 @@ class FuzzyrlRunner:
         self.e = torch.zeros_like(self.q)
         self.check, self.device, self.t = check, device, 0
 
-    def run(self, n: int) -> float:
+    def run(self, n: int) -> tuple[float, float]:
         q, e, check, cols = self.q, self.e, self.check, self.cols
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for t in range(self.t, self.t + n):
             q_lambda_update(q, e, *cols[t], ALPHA, GAMMA, LAM, inplace=True, check=check)
         if self.device != "cpu":
             torch.cuda.synchronize()
         self.t += n
-        return time.perf_counter() - t0
+        return time.perf_counter() - t0, time.process_time() - c0
 
 
 class NumpyRunner:
@@ -106,11 +107,11 @@ class NumpyRunner:
         self.cols = [stream[n].tolist() for n in ("s", "a", "r", "s_next", "done")]
         self.P, self.t = P, 0
 
-    def run(self, n: int) -> float:
+    def run(self, n: int) -> tuple[float, float]:
         Q, E, P = self.Q, self.E, self.P
         s_, a_, r_, s1_, d_ = self.cols
         decay = GAMMA * LAM
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for t in range(self.t, self.t + n):
             st, at, rt, s1t, dt = s_[t], a_[t], r_[t], s1_[t], d_[t]
             for p in range(P):
@@ -124,7 +125,7 @@ class NumpyRunner:
                 else:
                     e *= decay
         self.t += n
-        return time.perf_counter() - t0
+        return time.perf_counter() - t0, time.process_time() - c0
 
     def table(self) -> np.ndarray:
         return np.stack(self.Q)
@@ -178,9 +179,9 @@ class MushroomRunner:
         self.s1, self.r = stream["s_next"][:, :, None], stream["r"].tolist()
         self.d, self.P, self.t = stream["done"].tolist(), P, 0
 
-    def run(self, n: int) -> float:
+    def run(self, n: int) -> tuple[float, float]:
         agents, s_, a_, s1_, r_, d_ = self.agents, self.s, self.a, self.s1, self.r, self.d
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for t in range(self.t, self.t + n):
             for p in range(self.P):
                 ag = agents[p]
@@ -188,7 +189,7 @@ class MushroomRunner:
                 if d_[t][p]:
                     ag.e.reset()
         self.t += n
-        return time.perf_counter() - t0
+        return time.perf_counter() - t0, time.process_time() - c0
 
     def table(self) -> np.ndarray:
         return np.stack([ag.Q.table for ag in self.agents])
@@ -230,21 +231,29 @@ def main(argv=None) -> dict:
             runner.q.zero_(), runner.e.zero_()
             runner.t = 0
     # interleaved rounds: every implementation runs in every round, so load changes on the
-    # (shared) machine hit all of them; the ratio is taken per round, the median reported
-    rates = {name: [] for name in runners}
+    # (shared) machine hit all of them; the ratio is taken per round, the median reported. Wall
+    # time and process CPU time are both kept: on a loaded box CPU time leaves out the time
+    # the process waited for a core.
+    rates = {name: {"wall": [], "cpu": []} for name in runners}
     for _ in range(args.rounds):
         for name, (runner, ours) in runners.items():
             n = args.steps if ours else args.peer_steps
-            rates[name].append(P * n / runner.run(n))
+            wall, cpu = runner.run(n)
+            rates[name]["wall"].append(P * n / wall)
+            rates[name]["cpu"].append(P * n / max(cpu, 1e-9))
     peers = [n for n, (_, ours) in runners.items() if not ours]
     rows = []
     for name, (runner, ours) in runners.items():
-        row = dict(impl=name, steps=runner.t, updates_per_s=float(np.median(rates[name])))
-        if ours:
-            row["ratios"] = {
-                peer: float(np.median([a / b for a, b in zip(rates[name], rates[peer])]))
-                for peer in peers
-            }
+        row = dict(impl=name, steps=runner.t)
+        for clock in ("wall", "cpu"):
+            row[f"updates_per_s_{clock}"] = float(np.median(rates[name][clock]))
+            if ours:
+                row[f"ratios_{clock}"] = {
+                    peer: float(
+                        np.median([a / b for a, b in zip(rates[name][clock], rates[peer][clock])])
+                    )
+                    for peer in peers
+                }
         rows.append(row)
     # correctness: fuzzyrl float64 over the peers' steps == their tables
     check_run = FuzzyrlRunner(stream, P, S, A, torch.float64, False)
@@ -275,16 +284,24 @@ def main(argv=None) -> dict:
         f"{torch.__version__}, {args.threads} thread(s), device {args.device}; numpy "
         f"{np.__version__}; {args.rounds} interleaved rounds, medians; load {result['load']}"
     )
-    print(f"{'impl':32s} {'steps':>6s} {'updates/s':>12s}  ratio (median of rounds)")
+    print(
+        f"{'impl':28s} {'steps':>6s} {'updates/s wall':>15s} {'updates/s CPU':>14s}"
+        "  ratios wall | CPU (median of rounds)"
+    )
     for r in rows:
-        ratios = "  ".join(f"{v:,.0f}x {k.split(' ')[0]}" for k, v in r.get("ratios", {}).items())
-        print(f"{r['impl']:32s} {r['steps']:6d} {r['updates_per_s']:12,.0f}  {ratios}")
+        ratios = " | ".join(
+            "  ".join(f"{v:,.0f}x {k.split(' ')[0]}" for k, v in r.get(f"ratios_{c}", {}).items())
+            for c in ("wall", "cpu")
+        )
+        print(
+            f"{r['impl']:28s} {r['steps']:6d} {r['updates_per_s_wall']:15,.0f} "
+            f"{r['updates_per_s_cpu']:14,.0f}  {ratios if ratios != ' | ' else ''}"
+        )
     if skipped:
         print(f"mushroom-rl row skipped: {skipped}")
     for k, v in diffs.items():
-        print(
-            f"max |Q({k}) - Q(fuzzyrl float64)| after {args.rounds * args.peer_steps} steps: {v:.1e}"
-        )
+        n = args.rounds * args.peer_steps
+        print(f"max |Q({k}) - Q(fuzzyrl float64)| after {n} steps: {v:.1e}")
     return result
 
 

@@ -179,11 +179,12 @@ def _gamma_k(gamma: Scalar, k, like: Tensor) -> Scalar:
 # --------------------------------------------------------------------------- core maths
 #
 # The tables are addressed through flat offsets into the contiguous [P, S, A] storage
-# (``take`` / ``index_select`` / ``index_fill_``): at P = 1024, S x A = 80 each advanced-indexing
-# op costs several times these, and one update is ~20 small ops, so op count and op kind are
-# the cost. Arithmetic is done in the reference's order (tests/oracles/td_reference.py) with
-# no fused multiply-add (``add(alpha=)`` and ``addcmul`` use FMA on CPU), so float64 tables
-# agree with the plain per-step reference bit for bit.
+# (``take`` / ``index_select`` / ``index_fill_``; advanced indexing ``q[p, s, a]`` costs several
+# times these). At P = 1024, S x A = 80 one Q(lambda) update is ~17 kernels and op overhead,
+# not memory, is its cost (benchmarks/td_qlambda.py). Arithmetic is done in the reference's
+# order (tests/oracles/td_reference.py) with no fused multiply-add (``add(alpha=)`` and
+# ``addcmul`` use FMA on CPU), so with float hyper-parameters float64 tables agree with the
+# plain per-step reference bit for bit.
 
 
 @functools.lru_cache(maxsize=32)
