@@ -23,7 +23,9 @@ import torch
 import warp as wp
 
 from fuzzyrl.warp_util import init, torch_device, view, warp_device
-from .kernels import SKIN, normal_table, padded_rays, ray_clusters
+
+from .kernels import SKIN, MapArrays, RobotParams, SensorParams, StateArrays
+from .kernels_tables import normal_table, padded_rays, ray_clusters
 from .maps import Map, get_map
 from .robot import RobotConfig, SensorLayout, p1_robot, p1_sonar_layout, p4_layout, p4_robot
 
@@ -191,22 +193,42 @@ class Model:
         self.near_radius = float(r.radius + SKIN + 1.05 * reach_move + 1e-3)
 
         self.normal_table = torch.tensor(normal_table(), **f32)
-        self._wp = {
-            "ntab": view(self.normal_table),
-            "walls": view(self.map_walls, wp.vec4),
-            "wall_count": view(self.map_wall_count),
-            "goals": view(self.map_goals, wp.vec3),
-            "exits": view(self.map_exits, wp.vec4),
-            "exit_count": view(self.map_exit_count),
-            "map_id": view(self.map_id),
-            "rays": view(self.rays, wp.vec4),
-            "ray_range": view(self.ray_range),
-            "ray_sensor": view(self.ray_sensor),
-            "sensor_par": view(self.sensor_par, wp.vec3),
-            "covers": view(self.covers, wp.vec4),
-            "starts": view(self.map_starts, wp.vec3),
-            "start_count": view(self.map_start_count),
-        }
+        self._wp_ntab = view(self.normal_table)
+        # the kernels' typed parameters, made once: zero-copy views of the tensors above
+        self._wp_maps = _struct(
+            MapArrays,
+            walls=view(self.map_walls, wp.vec4),
+            wall_count=view(self.map_wall_count),
+            goals=view(self.map_goals, wp.vec3),
+            exits=view(self.map_exits, wp.vec4),
+            exit_count=view(self.map_exit_count),
+            starts=view(self.map_starts, wp.vec3),
+            start_count=view(self.map_start_count),
+            map_id=view(self.map_id),
+        )
+        self._wp_robot = _struct(
+            RobotParams,
+            geom=self.geom,
+            track=float(r.wheel_track),
+            vmax=float(r.max_wheel_speed),
+            wheel_noise=wp.vec2(r.wheel_noise_abs, r.wheel_noise_rel),
+            skin=float(self.skin),
+            near_r=float(self.near_radius),
+        )
+        b = self.layout.beacon
+        self._wp_sensors = _struct(
+            SensorParams,
+            rays=view(self.rays, wp.vec4),
+            ray_range=view(self.ray_range),
+            ray_sensor=view(self.ray_sensor),
+            par=view(self.sensor_par, wp.vec3),
+            count=int(self.num_sensors),
+            covers=view(self.covers, wp.vec4),
+            reach=float(self.sense_reach),
+            beacon_on=int(b is not None),
+            beacon_noise=float(b.noise) if b else 0.0,
+            beacon_occlusion=int(b.occlusion) if b else 0,
+        )
 
     # ---- per-robot views ----------------------------------------------------------------
     @property
@@ -247,6 +269,14 @@ class Model:
             f"sensors={self.num_sensors}, rays={self.num_rays}, dt={self.dt}, noise={self.noise}, "
             f"device={self.device})"
         )
+
+
+def _struct(cls, **fields):
+    """A Warp struct instance of ``cls`` with ``fields`` set."""
+    out = cls()
+    for name, value in fields.items():
+        setattr(out, name, value)
+    return out
 
 
 def _as_index(mask, n: int, device) -> torch.Tensor:
@@ -327,8 +357,10 @@ class State:
             "beacon": wp.vec3,
             "near_at": wp.vec3,
         }
-        self._wp = {name: view(getattr(self, name), vec.get(name)) for name in self.tensor_fields()}
-        self._wp["_all"] = view(self._all)
+        views = {name: view(getattr(self, name), vec.get(name)) for name in self.tensor_fields()}
+        views["ranges"] = views.pop("ranges_buffer")
+        self._wp_state = _struct(StateArrays, **views)  # the kernels' typed view, made once
+        self._wp = {"_all": view(self._all)}
         self._wp["_mask"] = view(self._mask)
         self._wp["_control"] = view(self._control, wp.vec2)
 

@@ -84,59 +84,21 @@ def _record(
     do_move: int,
 ):
     """The step kernel's launch with these arrays and scalars, recorded once and cached."""
-    lay = model.layout
-    b = lay.beacon
-    r = model.robot
     key = (id(model), control_key, active_key, float(dt), do_move, model.noise, model.cull)
     cmd = state._launches.get(key)
     if cmd is None:
-        mw, sw = model._wp, state._wp
-        kernel = step_kernel(r.footprint, model.clusters)
+        kernel = step_kernel(model.robot.footprint, model.clusters)
         inputs = [
-            mw["walls"],
-            mw["wall_count"],
-            mw["goals"],
-            mw["exits"],
-            mw["exit_count"],
-            mw["map_id"],
-            mw["rays"],
-            mw["ray_range"],
-            mw["ray_sensor"],
-            mw["sensor_par"],
-            int(model.num_sensors),
-            mw["covers"],
-            float(model.sense_reach),
-            int(b is not None),
-            float(b.noise) if b else 0.0,
-            int(b.occlusion) if b else 0,
-            model.geom,
-            float(r.wheel_track),
-            float(r.max_wheel_speed),
-            wp.vec2(r.wheel_noise_abs, r.wheel_noise_rel),
-            float(dt),
-            float(model.skin),
-            int(model.noise),
-            mw["ntab"],
-            int(do_move),
-            active_wp,
+            model._wp_maps,
+            model._wp_robot,
+            model._wp_sensors,
+            state._wp_state,
             control_wp,
-            sw["pose"],
-            sw["wheel"],
-            sw["odometry"],
-            sw["odometry_signed"],
-            sw["bumper"],
-            sw["collisions"],
-            sw["escaped"],
-            sw["step"],
-            sw["tick"],
-            sw["seed"],
-            sw["robot_id"],
-            sw["frac"],
-            sw["ranges_buffer"],
-            sw["beacon"],
-            sw["near"],
-            sw["near_at"],
-            float(model.near_radius),
+            active_wp,
+            float(dt),
+            int(do_move),
+            int(model.noise),
+            model._wp_ntab,
         ]
         # record_cmd: build the launch without running it; .launch() runs it
         cmd = wp.launch(
@@ -229,31 +191,15 @@ def reset(
     if start not in START_MODES:
         raise ValueError(f"start: {start!r} is not one of {sorted(START_MODES)}")
     akey, awp = _active(state, mask)
-    sw, mw = state._wp, model._wp
     wp.launch(
         reset_kernel,
         dim=model.num_robots,
         inputs=[
-            mw["starts"],
-            mw["start_count"],
-            mw["map_id"],
+            model._wp_maps,
+            state._wp_state,
             START_MODES[start if poses is None else "keep"],
             wp.vec2(float(jitter[0]), float(jitter[1])),
             awp,
-            sw["seed"],
-            sw["robot_id"],
-            sw["episode"],
-            sw["pose"],
-            sw["wheel"],
-            sw["odometry"],
-            sw["odometry_signed"],
-            sw["mark_odometry"],
-            sw["mark_pose"],
-            sw["bumper"],
-            sw["collisions"],
-            sw["escaped"],
-            sw["step"],
-            sw["frac"],
         ],
         device=model.wp_device,
         stream=_stream(model),
