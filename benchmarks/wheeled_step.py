@@ -234,14 +234,14 @@ def main(argv=None) -> dict:
 
     torch.set_num_threads(args.threads)
     import warp as wp
-    from fuzzyrl.envs.wheeled import p1_sonar_layout
+    from fuzzyrl.envs.wheeled import p1_layout
 
     device = torch.device(args.device)
     if device.type == "cuda" and not torch.cuda.is_available():
         raise SystemExit("wheeled_step: --device cuda but torch sees no CUDA device")
     peers = [p.strip() for p in args.peers.split(",") if p.strip()]
     sizes = [int(s) for s in args.sizes.split(",")]
-    layout = p1_sonar_layout(rays_per_cone=args.rays_per_cone)
+    layout = p1_layout(rays_per_cone=args.rays_per_cone)
     noise = not args.no_noise
 
     def sync():

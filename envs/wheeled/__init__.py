@@ -1,8 +1,11 @@
 """Wheeled robots: a Warp fleet simulator with range sensors and mazes (issue 3).
 
 Core (torch + Warp only): maps (:mod:`.maps`, :mod:`.builtin`), robot and sensor layouts
-(:mod:`.robot`), Model/State/Control (:mod:`.model`), kernels (:mod:`.kernels`), the simulator
-functions and :class:`WheeledSim` (:mod:`.sim`), tasks (:mod:`.tasks`), pictures (:mod:`.render`).
+(:mod:`.robot`), presets "p1" / "p4" naming a robot, layout, control period and task
+(:mod:`.presets`), Model/State/Control (:mod:`.model`), kernels (:mod:`.kernels`, with
+:mod:`.kernels_geometry` and :mod:`.kernels_tables`), the simulator functions and
+:class:`WheeledSim` (:mod:`.sim`), tasks (:mod:`.tasks`), the observation table both adapters
+render (:mod:`.spaces`), pictures (:mod:`.render`).
 Adapters, imported on first use: :class:`WheeledEnv` (TorchRL, :mod:`.env`),
 :class:`WheeledVectorEnv` and :class:`WheeledGymEnv` (Gymnasium, :mod:`.gym`).
 """
@@ -12,7 +15,8 @@ from __future__ import annotations
 import importlib
 
 from .maps import Map, MapError, builtin_maps, get_map, load_map, parse_map, random_maze, save_map
-from .model import PRESETS, Control, Model, State, make_state
+from .model import Control, Model, State, make_state
+from .presets import PRESETS, Preset, preset
 from .render import render_gif, render_png
 from .robot import (
     BeaconSensor,
@@ -20,8 +24,8 @@ from .robot import (
     RobotConfig,
     SensorLayout,
     laser_scanner,
+    p1_layout,
     p1_robot,
-    p1_sonar_layout,
     p4_layout,
     p4_robot,
     pioneer_sonar_ring,
@@ -40,6 +44,8 @@ __all__ = [
     "random_maze",
     "save_map",
     "PRESETS",
+    "Preset",
+    "preset",
     "Control",
     "Model",
     "State",
@@ -52,7 +58,7 @@ __all__ = [
     "SensorLayout",
     "laser_scanner",
     "p1_robot",
-    "p1_sonar_layout",
+    "p1_layout",
     "p4_layout",
     "p4_robot",
     "pioneer_sonar_ring",

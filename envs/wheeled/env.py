@@ -64,14 +64,9 @@ from torchrl.envs import EnvBase
 from .maps import Map
 from .robot import RobotConfig, SensorLayout
 from .sim import WheeledSim
-from .tasks import MazeEscapeTask, Task, WallFollowTask
+from .tasks import Task
 
-__all__ = ["WheeledEnv", "default_task"]
-
-
-def default_task(preset: str) -> Task:
-    """The paper's task for a preset: P1 maze escape, P4 wall following."""
-    return WallFollowTask() if preset == "p4" else MazeEscapeTask()
+__all__ = ["WheeledEnv"]
 
 
 class WheeledEnv(EnvBase):
@@ -113,7 +108,7 @@ class WheeledEnv(EnvBase):
             cull=cull,
             device=device,
         )
-        self.task = task if task is not None else default_task(preset)
+        self.task = task if task is not None else self.sim.preset.task()
         self.task.bind(self.sim.model)
         self.max_steps = int(max_steps)
         self.jitter = tuple(float(v) for v in jitter)

@@ -67,12 +67,6 @@ def _observation(sim: WheeledSim) -> dict[str, np.ndarray]:
     return out
 
 
-def _default_task(preset: str) -> Task:
-    from .env import default_task
-
-    return default_task(preset)
-
-
 class WheeledVectorEnv(VectorEnv):
     """N wheeled robots as a Gymnasium vector env (next-step autoreset; see the module docstring)."""
 
@@ -109,7 +103,7 @@ class WheeledVectorEnv(VectorEnv):
             map_id=map_id,
             device=device,
         )
-        self.task = task if task is not None else _default_task(preset)
+        self.task = task if task is not None else self.sim.preset.task()
         self.task.bind(self.sim.model)
         self.max_steps = int(max_steps)
         self.jitter = jitter

@@ -139,10 +139,6 @@ class Map:
         """A copy with the goal (and P1's beacon) moved to ``(x, y)`` with ``radius``, m."""
         return replace(self, goal=(float(x), float(y), float(radius)))
 
-    def with_start(self, start) -> Map:
-        """A copy with other start poses ``[S, 3]`` (m, rad)."""
-        return replace(self, start=np.asarray(start, dtype=np.float64).reshape(-1, 3))
-
     def to_dict(self) -> dict[str, Any]:
         """The JSON form (see the module docstring)."""
         out: dict[str, Any] = {"name": self.name, "units": "m"}

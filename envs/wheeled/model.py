@@ -27,15 +27,9 @@ from fuzzyrl.warp_util import init, torch_device, view, warp_device
 from .kernels import SKIN, MapArrays, RobotParams, SensorParams, StateArrays
 from .kernels_tables import normal_table, padded_rays, ray_clusters
 from .maps import Map, get_map
-from .robot import RobotConfig, SensorLayout, p1_robot, p1_sonar_layout, p4_layout, p4_robot
+from .robot import RobotConfig, SensorLayout, p1_layout, p1_robot
 
-__all__ = ["Model", "State", "Control", "make_state", "PRESETS"]
-
-PRESETS = {
-    "p1": dict(robot=p1_robot, layout=p1_sonar_layout, dt=0.1),
-    "p4": dict(robot=p4_robot, layout=p4_layout, dt=0.3),
-}
-"""Robot + sensors + control period of each paper: ``p1`` (maze escape), ``p4`` (wall following)."""
+__all__ = ["Model", "State", "Control", "make_state"]
 
 
 class Model:
@@ -85,7 +79,7 @@ class Model:
         self.maps: list[Map] = [get_map(m) for m in maps]
         self.num_robots = int(num_robots)
         self.robot = robot if robot is not None else p1_robot()
-        self.layout = layout if layout is not None else p1_sonar_layout()
+        self.layout = layout if layout is not None else p1_layout()
         self.dt = float(dt)
         self.noise = bool(noise)
         self.cull = bool(cull)
@@ -247,20 +241,6 @@ class Model:
     def goals(self) -> torch.Tensor:
         """``[N, 3]`` goal ``(x, y, radius)`` of each robot's map (radius 0: no goal)."""
         return self.map_goals[self.map_id.long()]
-
-    def set_map(self, map_id, mask=None) -> None:
-        """Move robots to other maps (``map_id``: int or ``[N]``/``[K]`` indices into ``maps``).
-
-        Call :func:`~fuzzyrl.envs.wheeled.sim.reset` for those robots afterwards: their poses
-        belong to the old map.
-        """
-        ids = torch.as_tensor(map_id, device=self.device).to(torch.int32)
-        if ids.numel() and (int(ids.min()) < 0 or int(ids.max()) >= len(self.maps)):
-            raise ValueError(f"map_id: values must be in [0, {len(self.maps) - 1}]")
-        if mask is None:
-            self.map_id.copy_(ids.expand_as(self.map_id))
-        else:
-            self.map_id[_as_index(mask, self.num_robots, self.device)] = ids
 
     def __repr__(self) -> str:
         names = ", ".join(m.name for m in self.maps[:4]) + (", ..." if len(self.maps) > 4 else "")

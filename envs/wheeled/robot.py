@@ -3,9 +3,10 @@
 Body frame: origin at the midpoint of the wheel axle, +x forward, +y to the left, angles in
 radians counter-clockwise from +x. All lengths in metres, speeds in m/s.
 
-Presets:
+The papers' robots and layouts (named together, with a control period and a task, by the
+presets of :mod:`~fuzzyrl.envs.wheeled.presets`):
 
-* :func:`p1_robot` + :func:`p1_sonar_layout`: P1's 25 cm differential-drive robot with seven
+* :func:`p1_robot` + :func:`p1_layout`: P1's 25 cm differential-drive robot with seven
   sonars (front LFS, MFS, RFS; left LSF, LSB; right RSF, RSB), each a cone of several rays whose
   minimum is the reading, plus the infrared bearing to the goal beacon.
 * :func:`p4_robot` + :func:`p4_layout`: a Pioneer 3-DX with a 177-beam laser (0..176 degrees,
@@ -17,7 +18,7 @@ Values the papers do not give are marked *(choice)* in the docstrings.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 from fuzzyrl.config import check_choice, check_range
 
@@ -29,7 +30,7 @@ __all__ = [
     "sonar",
     "laser_scanner",
     "p1_robot",
-    "p1_sonar_layout",
+    "p1_layout",
     "p4_robot",
     "p4_layout",
     "pioneer_sonar_ring",
@@ -38,7 +39,11 @@ __all__ = [
 
 @dataclass
 class RobotConfig:
-    """A differential-drive robot: footprint, wheels, speed limit and motion noise."""
+    """A differential-drive robot: footprint, wheels, speed limit and motion noise.
+
+    The ``robot`` of a wheeled preset (:func:`p1_robot`, :func:`p4_robot`); the legged
+    simulator's ``fuzzyrl.envs.legged.RobotConfig`` is a different class (a walking robot).
+    """
 
     footprint: str = "disc"
     """collision shape: ``"disc"`` (radius = width / 2, centred on the axle) or ``"rect"``"""
@@ -79,16 +84,6 @@ class RobotConfig:
             return self.width / 2
         hx, hy = self.length / 2, self.width / 2
         return math.hypot(abs(self.body_offset) + hx, hy)
-
-    @property
-    def max_speed(self) -> float:
-        """Largest forward speed (m/s), both wheels at the limit."""
-        return self.max_wheel_speed
-
-    @property
-    def max_turn_rate(self) -> float:
-        """Largest turn rate (rad/s), wheels at opposite limits."""
-        return 2 * self.max_wheel_speed / self.wheel_track
 
 
 @dataclass
@@ -200,18 +195,6 @@ class SensorLayout:
                 out[s.group] = slice(i, i + 1)
         return out
 
-    def reach(self) -> float:
-        """Farthest point any ray can see from the axle midpoint (m): used to skip far walls."""
-        if not self.sensors:
-            return 0.0
-        return max(math.hypot(s.x, s.y) + s.max_range for s in self.sensors)
-
-    def with_rays_per_cone(self, rays: int) -> SensorLayout:
-        """A copy where every cone sensor (``cone > 0``) casts ``rays`` rays."""
-        return replace(
-            self, sensors=[replace(s, rays=rays) if s.cone > 0 else s for s in self.sensors]
-        )
-
 
 def sonar(name: str, x: float, y: float, angle_deg: float, **kw) -> RangeSensor:
     """A :class:`RangeSensor` with the angle given in degrees."""
@@ -276,7 +259,7 @@ def p1_robot(**overrides) -> RobotConfig:
     return RobotConfig(**base)
 
 
-def p1_sonar_layout(
+def p1_layout(
     *,
     rays_per_cone: int = 3,
     cone_deg: float = 25.0,

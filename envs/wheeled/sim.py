@@ -31,7 +31,8 @@ import warp as wp
 
 from .kernels import reset_kernel, step_kernel
 from .maps import Map
-from .model import PRESETS, Control, Model, State, _as_index, make_state
+from .model import Control, Model, State, _as_index, make_state
+from .presets import preset as get_preset
 from .robot import RobotConfig, SensorLayout
 
 __all__ = [
@@ -312,7 +313,8 @@ class WheeledSim:
             :func:`~fuzzyrl.envs.wheeled.maps.builtin_maps`).
         num_robots: N.
         preset: ``"p1"`` (25 cm robot, 7 sonars + beacon, dt 0.1 s) or ``"p4"`` (Pioneer 3-DX,
-            laser + 16 sonars, dt 0.3 s); ``robot``, ``layout`` and ``dt`` override it.
+            laser + 16 sonars, dt 0.3 s), see :mod:`~fuzzyrl.envs.wheeled.presets`; ``robot``,
+            ``layout`` and ``dt`` replace its parts (kept as ``sim.preset``).
         seed: noise seed (int or ``[N]``).
         noise: ``False`` for a noise-free world.
         start: how :meth:`reset` picks start poses (see :func:`reset`).
@@ -342,15 +344,14 @@ class WheeledSim:
         cull: bool = True,
         device: str | torch.device = "cpu",
     ):
-        if preset not in PRESETS:
-            raise ValueError(f"preset: {preset!r} is not one of {sorted(PRESETS)}")
-        p = PRESETS[preset]
+        p = get_preset(preset)
+        self.preset = p
         self.model = Model(
             maps,
             num_robots,
-            robot=robot if robot is not None else p["robot"](),
-            layout=layout if layout is not None else p["layout"](),
-            dt=dt if dt is not None else p["dt"],
+            robot=robot if robot is not None else p.robot(),
+            layout=layout if layout is not None else p.layout(),
+            dt=dt if dt is not None else p.dt,
             map_id=map_id,
             noise=noise,
             cull=cull,

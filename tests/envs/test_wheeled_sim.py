@@ -22,8 +22,8 @@ from fuzzyrl.envs.wheeled import (
     WheeledSim,
     capture_steps,
     make_state,
+    p1_layout,
     p1_robot,
-    p1_sonar_layout,
     p4_layout,
     p4_robot,
     reset,
@@ -31,9 +31,9 @@ from fuzzyrl.envs.wheeled import (
     step,
 )
 from fuzzyrl.envs.wheeled.kernels import SKIN
-from oracles.wheeled_reference import footprint_overlaps, torch_sense, torch_step
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from oracles.wheeled_reference import footprint_overlaps, torch_sense, torch_step
 
 FAR = Map(name="open", segments=[[100.0, -1.0, 100.0, 1.0]], start=[[0.0, 0.0, 0.0]])
 ROOM = Map(
@@ -191,7 +191,7 @@ def test_ray_casts_match_exact_distances_on_random_segments(which):
     rng = np.random.default_rng({"random": 0, "p1": 1, "p4": 2}[which])
     segs = rng.uniform(0, 8, size=(30, 4))
     m = Map(name="random", segments=segs, start=[[4, 4, 0]])
-    layout = {"random": random_layout(rng, 12), "p1": p1_sonar_layout(), "p4": P4}[which]
+    layout = {"random": random_layout(rng, 12), "p1": p1_layout(), "p4": P4}[which]
     robot = p4_robot() if which == "p4" else p1_robot()
     n = 48
     poses = np.concatenate(
@@ -518,7 +518,7 @@ def test_noise_free_mode_and_noise_statistics():
 
 def test_beacon_occlusion():
     wall = Map(name="w", segments=[[0.5, -1, 0.5, 1]], start=[[0, 0, 0]], goal=(1.0, 0.0, 0.1))
-    lay = p1_sonar_layout(beacon_occlusion=True)
+    lay = p1_layout(beacon_occlusion=True)
     sim = sim_in(wall, layout=lay)
     assert sim.state.beacon[0].tolist() == pytest.approx([0.0, 1.0, 0.0], abs=1e-6)  # hidden
     sim.set_pose(
@@ -585,7 +585,7 @@ def test_wall_follow_task_band():
 
 
 def test_functional_api_and_cpu_capture():
-    model = Model("p1_complex", 8, robot=p1_robot(), layout=p1_sonar_layout(), dt=0.1, noise=False)
+    model = Model("p1_complex", 8, robot=p1_robot(), layout=p1_layout(), dt=0.1, noise=False)
     state = make_state(model, seed=0)
     reset(model, state)
     ctrl = Control.zeros(8)
