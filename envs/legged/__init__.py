@@ -6,7 +6,12 @@ Cheap to import: the Warp-backed pieces load on first use.
 * :class:`SoccerEnv` — TorchRL ``EnvBase`` (primitive or behaviour level).
 * :class:`SoccerVectorEnv`, :class:`SoccerGymEnv` — Gymnasium adapters.
 * :class:`AttackerFSM` — P0's attacker finite-state machine over the scripted behaviours.
-* configs: :class:`SoccerConfig` and its parts, presets :func:`p0_config`, :func:`p2_config`.
+* configs: :class:`SoccerConfig` and its parts, presets :func:`p0_config`, :func:`p2_config`
+  (by name: :data:`PRESETS`, :func:`preset`).
+* ids (:mod:`.ids`): :data:`COMMANDS`, :data:`HEAD_MODES`, :data:`BEHAVIOURS`, :data:`FSM_STATES`,
+  :data:`FSM_PREDICATES`, :data:`OBJECTS`, each a tuple of names, and the IntEnums built from them
+  (:class:`Command`, :class:`HeadMode`, :class:`Behaviour`, :class:`Predicate`).
+* :func:`observation_keys` (:mod:`.spaces`): the observation table both adapters render.
 * :func:`save_trajectory_png` — field plot with robot and ball trajectories.
 """
 
@@ -19,19 +24,26 @@ _LAZY = {
     "SoccerModel": ".model",
     "SoccerState": ".model",
     "SoccerControl": ".model",
-    "OBJECTS": ".model",
     "SoccerEnv": ".env",
     "SoccerVectorEnv": ".gym",
     "SoccerGymEnv": ".gym",
     "AttackerFSM": ".behaviours",
     "BehaviourConfig": ".behaviours",
     "FSMConfig": ".behaviours",
-    "BEHAVIOURS": ".behaviours",
     "P0_BEHAVIOURS": ".behaviours",
     "P2_BEHAVIOURS": ".behaviours",
-    "FSM_STATES": ".behaviours",
-    "FSM_PREDICATES": ".behaviours",
-    "COMMANDS": ".config",
+    "COMMANDS": ".ids",
+    "Command": ".ids",
+    "HEAD_MODES": ".ids",
+    "HeadMode": ".ids",
+    "BEHAVIOURS": ".ids",
+    "Behaviour": ".ids",
+    "FSM_STATES": ".ids",
+    "FSM_PREDICATES": ".ids",
+    "Predicate": ".ids",
+    "OBJECTS": ".ids",
+    "ObservationKey": ".spaces",
+    "observation_keys": ".spaces",
     "SoccerConfig": ".config",
     "FieldConfig": ".config",
     "RobotConfig": ".config",
@@ -41,6 +53,7 @@ _LAZY = {
     "RewardConfig": ".config",
     "p0_config": ".config",
     "p2_config": ".config",
+    "PRESETS": ".config",
     "preset": ".config",
     "STARTS": ".plays",
     "PLAYS": ".plays",

@@ -4,27 +4,28 @@ Each behaviour maps the robot's local map (ball and target-goal records B(θ, d,
 walking command and a head mode; they run inside Warp kernels (:mod:`.kernels_behaviour`), one
 thread per robot, so a behaviour-level step of thousands of fields is one launch.
 
-=================  ====  ===================================================================
-name               id    what it does
-=================  ====  ===================================================================
-find_ball          0     P2 FB: head sweeps, then the body turns toward the side the ball
-                         was last seen on; once found, turns to face it
-chase_ball         1     P2 CB: head tracks the ball; turn / arc / walk / fast-walk to it
-align_with_goal    2     P2 AG, P0 AG: walk up to the ball, then circle around it (sidestep
-                         while turning) until the target goal is behind it; looks for the goal
-                         with the head when the goal's certainty runs low
-kick_ball          3     P2 KB: get the ball into the kick zone with the goal behind it, kick
-dribble_ball       4     P2 DB, P0 KB: get onto the goal-ball line behind the ball, then
-                         fast-walk along it (each push sends the ball toward the goal)
-look_for_ball      5     P0 LB: the same search as find_ball (stand while the head sweeps,
-                         then turn), under P0's name
-approach_ball      6     P0 AB: walk to the ball and stop close to it, facing it
-look_for_goal      7     P0 LG: head looks for the target goal; keeps the ball close by
-                         circling around it toward the goal's remembered side
-backward_look      8     P0 BL: step back a few steps while the head searches
-stand_up           9     P0 SU: stand up after a fall, else stand
-=================  ====  ===================================================================
+=================  ===================================================================
+name               what it does
+=================  ===================================================================
+find_ball          P2 FB: head sweeps, then the body turns toward the side the ball
+                   was last seen on; once found, turns to face it
+chase_ball         P2 CB: head tracks the ball; turn / arc / walk / fast-walk to it
+align_with_goal    P2 AG, P0 AG: walk up to the ball, then circle around it (sidestep
+                   while turning) until the target goal is behind it; looks for the goal
+                   with the head when the goal's certainty runs low
+kick_ball          P2 KB: get the ball into the kick zone with the goal behind it, kick
+dribble_ball       P2 DB, P0 KB: get onto the goal-ball line behind the ball, then
+                   fast-walk along it (each push sends the ball toward the goal)
+look_for_ball      P0 LB: the same search as find_ball (stand while the head sweeps,
+                   then turn), under P0's name
+approach_ball      P0 AB: walk to the ball and stop close to it, facing it
+look_for_goal      P0 LG: head looks for the target goal; keeps the ball close by
+                   circling around it toward the goal's remembered side
+backward_look      P0 BL: step back a few steps while the head searches
+stand_up           P0 SU: stand up after a fall, else stand
+=================  ===================================================================
 
+A behaviour's id is its position in :data:`~.ids.BEHAVIOURS` (the order of this table).
 Every behaviour decides on the local map *predicted* past the robot's pending commands (the
 command delay would otherwise make it overshoot), and stands up first if the robot is down.
 
@@ -44,13 +45,11 @@ import torch
 
 from fuzzyrl.config import ConfigError, check_range
 
+from .ids import BEHAVIOURS, FSM_PREDICATES, FSM_STATES, HEAD_MODES  # noqa: F401  (re-exported)
+
 __all__ = [
-    "BEHAVIOURS",
     "P2_BEHAVIOURS",
     "P0_BEHAVIOURS",
-    "HEAD_MODES",
-    "FSM_STATES",
-    "FSM_PREDICATES",
     "DEFAULT_TRANSITIONS",
     "BehaviourConfig",
     "FSMConfig",
@@ -58,26 +57,12 @@ __all__ = [
     "behaviour_ids",
 ]
 
-BEHAVIOURS: tuple[str, ...] = (
-    "find_ball",
-    "chase_ball",
-    "align_with_goal",
-    "kick_ball",
-    "dribble_ball",
-    "look_for_ball",
-    "approach_ball",
-    "look_for_goal",
-    "backward_look",
-    "stand_up",
-)
 P2_BEHAVIOURS: tuple[str, ...] = ("find_ball", "chase_ball", "align_with_goal", "kick_ball", "dribble_ball")
 """P2's five behaviours FB, CB, AG, KB, DB (the behaviour-level action set, in this order)."""
 P0_BEHAVIOURS: tuple[str, ...] = (
     "stand_up", "look_for_ball", "approach_ball", "look_for_goal", "align_with_goal", "dribble_ball", "backward_look",
 )
 """P0's attacker behaviours SU, LB, AB, LG, AG, KB (fast-walk kick = dribble_ball), BL."""
-HEAD_MODES: tuple[str, ...] = ("auto", "scan", "forward", "goal")
-"""head modes: auto (track the ball when known, else scan), scan, forward, goal (track the goal)."""
 
 
 def behaviour_ids(names: Sequence[str]) -> list[int]:
@@ -148,9 +133,9 @@ class BehaviourConfig:
         check_range("behaviour.backward_steps", self.backward_steps, 0, 10000)
 
     def params(self, contact: float):
-        """The Warp :class:`~fuzzyrl.envs.legged.kernels.BehaviourParams` struct; ``contact`` is
+        """The Warp :class:`~fuzzyrl.envs.legged.kernels_structs.BehaviourParams` struct; ``contact`` is
         the robot-ball contact distance R + r [m]."""
-        from .kernels import BehaviourParams
+        from .kernels_structs import BehaviourParams
 
         bp = BehaviourParams()
         for k, v in self.__dict__.items():
@@ -158,22 +143,6 @@ class BehaviourConfig:
         bp.contact = contact
         return bp
 
-
-FSM_STATES: tuple[str, ...] = ("SU", "LB", "AB", "LG", "AG", "KB", "BL")
-FSM_PREDICATES: tuple[str, ...] = (
-    "true",  # always
-    "fallen",  # the robot is down
-    "standing",
-    "ball_seen",  # ball CV >= seen_cv (seen in the last step or so)
-    "ball_lost",  # ball CV < lost_cv
-    "ball_near",  # ball known, d <= near_d and |theta| <= near_a
-    "ball_far",  # d > far_d
-    "goal_known",  # target goal CV >= goal_cv
-    "goal_unknown",
-    "aligned",  # goal known, d <= aligned_d, |theta_ball| <= aligned_ba, |theta_goal - theta_ball| <= aligned_ga
-    "misaligned",  # goal known and |theta_goal - theta_ball| > misaligned_ga
-    "timeout",  # steps in the state >= timeout_steps
-)
 
 DEFAULT_TRANSITIONS: tuple[tuple[str, str, str], ...] = (
     ("any", "fallen", "SU"),
@@ -261,7 +230,8 @@ class FSMConfig:
         import warp as wp
 
         from fuzzyrl.warp_util import view
-        from .kernels import FSMParams
+
+        from .kernels_structs import FSMParams
 
         table = torch.tensor(
             [[-1 if s == "any" else FSM_STATES.index(s), FSM_PREDICATES.index(p), FSM_STATES.index(d)] for s, p, d in self.transitions],

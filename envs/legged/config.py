@@ -4,15 +4,30 @@ Every physical quantity is SI: metres, seconds, radians, m/s, m/s². One primiti
 walking step of an Aibo-like quadruped (``robot.step_time`` seconds). The dataclasses are plain
 ``@dataclass`` objects that :func:`fuzzyrl.config.load_config` can fill from YAML presets, and each
 checks its ranges in ``__post_init__`` (a bad value raises :class:`fuzzyrl.config.ConfigError`
-naming the key).
+naming the key). :class:`SoccerConfig` nests one dataclass per part of the world: ``field``
+(:class:`FieldConfig`), ``robot`` (:class:`RobotConfig`), ``ball``, ``perception``, ``features``
+and ``rewards``.
 
-Presets: :func:`p0_config` (3 m x 2 m field of P0) and :func:`p2_config` (4 m x 3 m field of P2).
+Presets (:data:`PRESETS`; by name through :func:`preset`, e.g. ``preset("p2", seed=3)``):
 
-Most numbers below are **choices**: the papers give the field, goal and landmark layout, the eight
-primitive commands, Gaussian noise, a one-step command delay, exponential certainty decay and the
-feature events, but not the step lengths, the camera model or the thresholds. They are named here
-so they can be retuned; the command table's *rows* may be retuned, but not reordered, because the
-scripted behaviours refer to commands by index (see :data:`COMMANDS`).
+* ``"p0"``, :func:`p0_config`: P0's world (Gu & Hu, fuzzy behaviour learning for Sony legged
+  robots): the RoboCup legged-league field of the time, 3 m x 2 m, goals 0.6 m wide and 0.3 m
+  high on both short ends, six landmarks around the edges; one robot per field.
+* ``"p2"``, :func:`p2_config`: P2's world (Gu & Hu, teaching robots to plan through
+  Q-learning): a 4 m x 3 m field with the same goals and landmarks; P2's episodes end after
+  2000 steps (``max_steps``, the default of both presets).
+
+Both presets use the same robot, the defaults of :class:`RobotConfig`: an Aibo-like quadruped
+walking by the discrete commands of :data:`~.ids.COMMANDS` (P0's eight primitives, plus a fast
+walk, a kick, stand, stand up, arcs and orbits), with Gaussian motion noise and a one-step
+command delay (P0: the step dynamics were "identified by measuring each walking command",
+noise is Gaussian, commands run one step late).
+
+The papers give the field, goal and landmark layout, the eight primitive commands, Gaussian
+noise, the one-step delay, exponential certainty decay and the feature events, but not the step
+lengths, the camera model or the thresholds: values the papers do not give are marked
+*(choice)* in the field docstrings. They are named so they can be retuned; the step table's
+*rows* may be retuned but not reordered (row k is command ``COMMANDS[k]``).
 """
 
 from __future__ import annotations
@@ -23,8 +38,9 @@ from dataclasses import field as dc_field
 
 from fuzzyrl.config import ConfigError, check_choice, check_range
 
+from .ids import COMMANDS
+
 __all__ = [
-    "COMMANDS",
     "DEFAULT_STEP_TABLE",
     "FieldConfig",
     "RobotConfig",
@@ -35,58 +51,37 @@ __all__ = [
     "SoccerConfig",
     "p0_config",
     "p2_config",
+    "PRESETS",
     "preset",
 ]
-
-# Walking commands: the first eight are P0's primitives (figure 2 is not legible; this is the
-# choice written in papers/README.md). The rest are the fast walk used to kick/dribble (P0 KB,
-# P2 KB/DB), a kick, standing, standing up after a fall (P0 SU) and combined steps that real Aibo
-# gaits offer (arcs, and sidestep-while-turning to circle around the ball).
-COMMANDS: tuple[str, ...] = (
-    "forward",          # 0
-    "backward",         # 1
-    "left",             # 2  sidestep left
-    "right",            # 3  sidestep right
-    "turn_left",        # 4
-    "turn_right",       # 5
-    "forward_left",     # 6  diagonal step
-    "forward_right",    # 7  diagonal step
-    "fast_forward",     # 8  fast walk (kick by walking, dribble)
-    "kick",             # 9  impulse on the ball if it is in the kick zone; the body does not move
-    "stand",            # 10 no motion
-    "stand_up",         # 11 one step of getting up after a fall
-    "arc_left",         # 12 forward while turning left
-    "arc_right",        # 13
-    "fast_arc_left",    # 14 fast walk while turning (dribble steering)
-    "fast_arc_right",   # 15
-    "orbit_left",       # 16 sidestep left while turning right: circles a point ~0.2 m ahead
-    "orbit_right",      # 17
-)
 
 _T15 = math.radians(15.0)
 _T7 = math.radians(7.5)
 _T5 = math.radians(5.0)
-# (dx, dy, dtheta) per command in the robot frame at the start of the step [m, m, rad].
-DEFAULT_STEP_TABLE: tuple[tuple[float, float, float], ...] = (
-    (0.05, 0.0, 0.0),
-    (-0.04, 0.0, 0.0),
-    (0.0, 0.03, 0.0),
-    (0.0, -0.03, 0.0),
-    (0.0, 0.0, _T15),
-    (0.0, 0.0, -_T15),
-    (0.035, 0.025, 0.0),
-    (0.035, -0.025, 0.0),
-    (0.08, 0.0, 0.0),
-    (0.0, 0.0, 0.0),
-    (0.0, 0.0, 0.0),
-    (0.0, 0.0, 0.0),
-    (0.04, 0.0, _T7),
-    (0.04, 0.0, -_T7),
-    (0.07, 0.0, _T5),
-    (0.07, 0.0, -_T5),
-    (0.0, 0.03, -0.15),
-    (0.0, -0.03, 0.15),
-)
+_STEPS: dict[str, tuple[float, float, float]] = {  # (choice): the papers give no step lengths
+    "forward": (0.05, 0.0, 0.0),
+    "backward": (-0.04, 0.0, 0.0),
+    "left": (0.0, 0.03, 0.0),
+    "right": (0.0, -0.03, 0.0),
+    "turn_left": (0.0, 0.0, _T15),
+    "turn_right": (0.0, 0.0, -_T15),
+    "forward_left": (0.035, 0.025, 0.0),
+    "forward_right": (0.035, -0.025, 0.0),
+    "fast_forward": (0.08, 0.0, 0.0),
+    "kick": (0.0, 0.0, 0.0),
+    "stand": (0.0, 0.0, 0.0),
+    "stand_up": (0.0, 0.0, 0.0),
+    "arc_left": (0.04, 0.0, _T7),
+    "arc_right": (0.04, 0.0, -_T7),
+    "fast_arc_left": (0.07, 0.0, _T5),
+    "fast_arc_right": (0.07, 0.0, -_T5),
+    "orbit_left": (0.0, 0.03, -0.15),
+    "orbit_right": (0.0, -0.03, 0.15),
+}
+assert set(_STEPS) == set(COMMANDS)
+DEFAULT_STEP_TABLE: tuple[tuple[float, float, float], ...] = tuple(_STEPS[c] for c in COMMANDS)
+"""(dx [m], dy [m], dtheta [rad]) per command in the robot frame at the start of the step, one
+row per command in the order of :data:`~.ids.COMMANDS`."""
 
 
 @dataclass
@@ -130,36 +125,43 @@ def _step_table() -> list[list[float]]:
 
 @dataclass
 class RobotConfig:
-    """Walking model of an Aibo-like quadruped (a disc for collisions, discrete steps)."""
+    """An Aibo-like quadruped: a disc for collisions, discrete walking steps, kicks.
+
+    One walking command (a row of ``step_table``, see :data:`~.ids.COMMANDS`) runs per primitive
+    step, ``delay`` steps after it was given (P0: one), with Gaussian noise on each component
+    (P0). P0 identified the step of each command on the real robot without giving the numbers:
+    the step table, body size, noise levels and kick model are *(choice)*.
+    """
 
     radius: float = 0.1
-    """collision radius of the body [m]"""
+    """collision radius of the body [m] *(choice)*"""
     step_time: float = 0.25
-    """duration of one walking step (one primitive step) [s]"""
+    """duration of one walking step (one primitive step) [s] *(choice)*"""
     step_table: list[list[float]] = dc_field(default_factory=_step_table)
-    """(dx [m], dy [m], dtheta [rad]) per command, robot frame; rows follow COMMANDS"""
+    """(dx [m], dy [m], dtheta [rad]) per command in the robot frame, one row per command of
+    COMMANDS, in that order (default :data:`DEFAULT_STEP_TABLE`, *(choice)*)"""
     delay: int = 1
     """command delay in steps: the command given at step t runs at step t + delay (P0: 1)"""
     motion_noise_rel: list[float] = dc_field(default_factory=lambda: [0.1, 0.1, 0.1])
-    """std of the Gaussian step noise per (dx, dy, dtheta), relative to |component|"""
+    """std of the Gaussian step noise per (dx, dy, dtheta), relative to |component| *(choice)*"""
     motion_noise_abs: list[float] = dc_field(default_factory=lambda: [0.003, 0.003, 0.01])
-    """std of the Gaussian step noise added to every moving step [m, m, rad]"""
+    """std of the Gaussian step noise added to every moving step [m, m, rad] *(choice)*"""
     fall_prob: float = 0.0
     """probability per step of falling over (0: falls off, P0's SU state optional)"""
     standup_steps: int = 4
-    """stand_up commands needed to get up after a fall"""
+    """stand_up commands needed to get up after a fall *(choice)*"""
     kick_speed: float = 1.6
-    """ball speed given by a kick [m/s]"""
+    """ball speed given by a kick [m/s] *(choice)*"""
     kick_speed_noise: float = 0.1
-    """relative std of the kick speed"""
+    """relative std of the kick speed *(choice)*"""
     kick_dir_noise: float = 0.05
-    """std of the kick direction [rad]"""
+    """std of the kick direction [rad] *(choice)*"""
     kick_reach: float = 0.07
-    """the ball is kickable up to this far beyond body contact [m]"""
+    """the ball is kickable up to this far beyond body contact [m] *(choice)*"""
     kick_half_angle: float = 0.45
-    """the ball is kickable within this bearing of the heading [rad]"""
+    """the ball is kickable within this bearing of the heading [rad] *(choice)*"""
     push_gain: float = 1.2
-    """a ball walked into leaves at push_gain x the robot's normal speed"""
+    """a ball walked into leaves at push_gain x the robot's normal speed *(choice)*"""
 
     def __post_init__(self):
         check_range("robot.radius", self.radius, 0.01, 1.0)
@@ -351,21 +353,35 @@ class SoccerConfig:
 
 
 def p0_config(**overrides) -> SoccerConfig:
-    """P0's world: a 3 m x 2 m field (Gu & Hu, fuzzy behaviour learning)."""
+    """P0's world: a 3 m x 2 m field (Gu & Hu, fuzzy behaviour learning for Sony legged robots).
+
+    P0 gives the field, the 0.6 m x 0.3 m goals and the six landmarks; the robot, ball and
+    camera are the *(choice)* defaults. ``overrides`` replace top-level :class:`SoccerConfig`
+    fields (``p0_config(noise=False, seed=3)``).
+    """
     cfg = SoccerConfig(field=FieldConfig(length=3.0, width=2.0))
     return _apply(cfg, overrides)
 
 
 def p2_config(**overrides) -> SoccerConfig:
-    """P2's world: a 4 m x 3 m field (Gu & Hu, teaching robots to plan through Q-learning)."""
+    """P2's world: a 4 m x 3 m field (Gu & Hu, teaching robots to plan through Q-learning).
+
+    P2 gives the field size and the 2000-step episode limit; everything else is as in
+    :func:`p0_config`. ``overrides`` replace top-level :class:`SoccerConfig` fields.
+    """
     cfg = SoccerConfig(field=FieldConfig(length=4.0, width=3.0))
     return _apply(cfg, overrides)
 
 
+PRESETS = {"p0": p0_config, "p2": p2_config}
+"""The world of each paper by name: ``p0`` (3 m x 2 m, attacker FSM, FLC learning) and ``p2``
+(4 m x 3 m, Q-learning over behaviours); each value builds a fresh :class:`SoccerConfig`."""
+
+
 def preset(name: str, **overrides) -> SoccerConfig:
-    """A named preset: ``"p0"`` (3 m x 2 m) or ``"p2"`` (4 m x 3 m)."""
-    check_choice("preset", name, ("p0", "p2"))
-    return (p0_config if name == "p0" else p2_config)(**overrides)
+    """The preset ``name`` of :data:`PRESETS` (``"p0"`` or ``"p2"``) with ``overrides``."""
+    check_choice("preset", name, tuple(PRESETS))
+    return PRESETS[name](**overrides)
 
 
 def _apply(cfg: SoccerConfig, overrides: dict) -> SoccerConfig:

@@ -17,14 +17,12 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from .behaviours import P2_BEHAVIOURS, BehaviourConfig, behaviour_ids
-from .config import COMMANDS, SoccerConfig
-from .kernels import NUM_OBJECTS
+from .config import SoccerConfig
 from .plays import Start
 from .sim import SoccerSim
+from .spaces import LEVELS, ObservationKey, num_actions, observation_keys, observation_rst, observe
 
 __all__ = ["SoccerEnv"]
-
-LEVELS = ("primitive", "behaviour")
 
 
 class SoccerEnv(EnvBase):
@@ -38,7 +36,7 @@ class SoccerEnv(EnvBase):
     **Levels and actions.**
 
     * ``level="primitive"`` (P0's FLC learning, P3): ``action`` [N] is a walking command index
-      into :data:`~fuzzyrl.envs.legged.config.COMMANDS` (18: P0's eight primitives, fast walk,
+      into :data:`~fuzzyrl.envs.legged.ids.COMMANDS` (18: P0's eight primitives, fast walk,
       kick, stand, stand up, arcs, orbits); one env step is one walking step. The head tracks
       the ball when it is known and scans otherwise.
     * ``level="behaviour"`` (P2's Q-learning over behaviours): ``action`` [N] indexes
@@ -47,21 +45,9 @@ class SoccerEnv(EnvBase):
       ``config.behaviour_max_steps`` primitive steps (a temporally extended action, P2 §2.2);
       ``steps`` says how many primitive steps it took, so step counts compare with P2.
 
-    **Observation** (all [N, ...]):
+    **Observation** (all [N, ...]; the table of :mod:`~fuzzyrl.envs.legged.spaces`):
 
-    =================  ==========  ======================================================
-    key                shape       meaning
-    =================  ==========  ======================================================
-    ``local_map``      [N, 9, 4]   B(θ [rad], d [m], s [px], CV) for ball, target goal, own
-                                   goal and six landmarks (zeros if never seen)
-    ``feature_state``  [N]         P2 feature state 8·p1 + 4·p2 + 2·p3 + p4 (0..15)
-    ``head_pan``       [N, 1]      head pan [rad]
-    ``fallen``         [N, 1]      bool, the robot is down (falls are off by default)
-    ``monitor``        [N, 7]      overhead monitor, true robot x, y, θ and ball x, y, vx,
-                                   vy (only with ``monitor=True``; for rewards/teachers)
-    ``steps``          [N, 1]      primitive steps the last action took (1 at the
-                                   primitive level, 0 after a reset)
-    =================  ==========  ======================================================
+%(observation_table)s
 
     **Rewards** (P2's heterogeneous rewards, weights in ``config.rewards``): the task reward
     from the monitor when a goal falls (target goal ``goal``, own goal ``own_goal``) plus dense
@@ -128,18 +114,9 @@ class SoccerEnv(EnvBase):
     def _make_specs(self) -> None:
         N = self.sim.num_robots
         dev = self.device
-        pan = self.sim.config.perception.pan_limit
-        obs = {
-            "local_map": Unbounded(shape=(N, NUM_OBJECTS, 4), dtype=torch.float32, device=dev),
-            "feature_state": Categorical(16, shape=(N,), dtype=torch.int64, device=dev),
-            "head_pan": Bounded(-pan, pan, shape=(N, 1), dtype=torch.float32, device=dev),
-            "fallen": Categorical(2, shape=(N, 1), dtype=torch.bool, device=dev),
-            "steps": Unbounded(shape=(N, 1), dtype=torch.int64, device=dev),
-        }
-        if self.with_monitor:
-            obs["monitor"] = Unbounded(shape=(N, 7), dtype=torch.float32, device=dev)
-        self.observation_spec = Composite(obs, shape=(N,), device=dev)
-        n_act = len(COMMANDS) if self.level == "primitive" else len(self.behaviour_names)
+        self._obs_keys = observation_keys(self.sim.config, monitor=self.with_monitor)
+        self.observation_spec = Composite({r.key: _spec(r, N, dev) for r in self._obs_keys}, shape=(N,), device=dev)
+        n_act = num_actions(self.level, self.behaviour_names)
         self.action_spec = Categorical(n_act, shape=(N,), dtype=torch.int64, device=dev)
         self.reward_spec = Unbounded(shape=(N, 1), dtype=torch.float32, device=dev)
         self.done_spec = Composite(
@@ -153,18 +130,9 @@ class SoccerEnv(EnvBase):
     # ------------------------------------------------------------------ core
     def _observation(self, steps: torch.Tensor) -> dict:
         sim = self.sim
-        st = sim.state
-        out = {
-            "local_map": st.lmap.clone(),
-            "feature_state": st.feature.to(torch.int64),
-            "head_pan": st.pan.unsqueeze(-1).clone(),
-            "fallen": (st.fallen > 0).unsqueeze(-1),
-            "steps": steps,
-        }
-        if self.with_monitor:
-            out["monitor"] = st.monitor.clone()
+        out = observe(sim, steps, self._obs_keys)
         terminated = sim.terminated().unsqueeze(-1)
-        truncated = ((st.t >= sim.config.max_steps).unsqueeze(-1)) & ~terminated
+        truncated = sim.truncated().unsqueeze(-1)
         out["terminated"] = terminated
         out["truncated"] = truncated
         out["done"] = terminated | truncated
@@ -199,3 +167,18 @@ class SoccerEnv(EnvBase):
     def _set_seed(self, seed: int | None) -> None:
         if seed is not None:
             self.sim.set_seed(int(seed) % 2**31)
+
+
+def _spec(row: ObservationKey, N: int, device) -> Categorical | Bounded | Unbounded:
+    """The TorchRL spec of one observation row for N robots."""
+    shape = (N, *row.shape)
+    if row.categories:
+        return Categorical(row.categories, shape=shape, dtype=row.dtype, device=device)
+    if not row.hard:
+        return Unbounded(shape=shape, dtype=row.dtype, device=device)
+    lo, hi = row.bounds()
+    lo, hi = (b.to(row.dtype).expand(shape).clone() for b in (lo, hi))
+    return Bounded(lo, hi, shape=shape, dtype=row.dtype, device=device)
+
+
+SoccerEnv.__doc__ = SoccerEnv.__doc__.replace("%(observation_table)s", "\n".join("    " + s for s in observation_rst().splitlines()))

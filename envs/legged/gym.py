@@ -7,7 +7,8 @@
 
 Registered ids: ``fuzzyrl/Soccer-v0`` (``gymnasium.make`` gives :class:`SoccerGymEnv`,
 ``gymnasium.make_vec`` gives :class:`SoccerVectorEnv`). Observations and actions are the
-same as :class:`~fuzzyrl.envs.legged.env.SoccerEnv`'s, as NumPy arrays.
+same as :class:`~fuzzyrl.envs.legged.env.SoccerEnv`'s, as NumPy arrays: both adapters render
+the table of :mod:`~fuzzyrl.envs.legged.spaces` (the ``monitor`` key is always included here).
 """
 
 from __future__ import annotations
@@ -23,39 +24,34 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from .behaviours import P2_BEHAVIOURS, behaviour_ids
-from .config import COMMANDS, SoccerConfig
-from .kernels import NUM_OBJECTS
+from .config import SoccerConfig
 from .sim import SoccerSim
+from .spaces import ObservationKey, num_actions, observation_keys, observation_rst, observe
 
 __all__ = ["SoccerVectorEnv", "SoccerGymEnv", "soccer_observation_space"]
 
 
 def soccer_observation_space(config: SoccerConfig) -> spaces.Dict:
-    """The single-robot observation space (see :class:`~fuzzyrl.envs.legged.env.SoccerEnv`)."""
-    pan = config.perception.pan_limit
-    per = config.perception
-    big = 100.0  # metres / m/s: far beyond any field, odometry drift or ball speed
-    lm_low = np.tile(np.array([-np.pi, 0.0, 0.0, 0.0], dtype=np.float32), (NUM_OBJECTS, 1))
-    lm_high = np.tile(np.array([np.pi, big, per.image_width * per.image_height, 1.0], dtype=np.float32), (NUM_OBJECTS, 1))
-    mon = np.array([big, big, np.pi, big, big, big, big], dtype=np.float32)
-    return spaces.Dict(
-        {
-            "local_map": spaces.Box(lm_low, lm_high, dtype=np.float32),
-            "feature_state": spaces.Discrete(16),
-            "head_pan": spaces.Box(-pan, pan, shape=(1,), dtype=np.float32),
-            "monitor": spaces.Box(-mon, mon, dtype=np.float32),
-            "steps": spaces.Box(0, 2**31 - 1, shape=(1,), dtype=np.int64),
-        }
-    )
+    """The single-robot observation space (the table of :mod:`~fuzzyrl.envs.legged.spaces`)."""
+    return spaces.Dict({r.key: _space(r) for r in observation_keys(config)})
+
+
+def _space(row: ObservationKey) -> spaces.Space:
+    dtype = torch.empty((), dtype=row.dtype).numpy().dtype
+    if row.categories and row.shape == ():
+        return spaces.Discrete(row.categories)
+    if row.categories:
+        return spaces.Box(0, row.categories - 1, shape=row.shape, dtype=dtype)
+    lo, hi = row.bounds()
+    return spaces.Box(lo.numpy().astype(dtype), hi.numpy().astype(dtype), shape=row.shape, dtype=dtype)
 
 
 class _Core:
     """The simulator plus the observation/step logic shared by both adapters."""
 
     def __init__(self, config, num_fields, level, start, behaviours, device, seed):
-        if level not in ("primitive", "behaviour"):
-            raise ValueError(f"level: {level!r} is not one of 'primitive', 'behaviour'")
         config = config if config is not None else SoccerConfig()
+        self.n_actions = num_actions(level, behaviours)
         self.sim = SoccerSim(config, num_fields=num_fields, device=device)
         if seed is not None:
             self.sim.set_seed(int(seed) % 2**31)
@@ -63,17 +59,11 @@ class _Core:
         self.start = start
         self.behaviours = tuple(behaviours)
         self.beh_table = torch.tensor(behaviour_ids(self.behaviours), dtype=torch.int64, device=self.sim.device)
-        self.n_actions = len(COMMANDS) if level == "primitive" else len(self.behaviours)
+        self.keys = observation_keys(self.sim.config)
 
     def obs(self, steps: torch.Tensor) -> dict[str, np.ndarray]:
-        st = self.sim.state
-        return {
-            "local_map": st.lmap.cpu().numpy().copy(),
-            "feature_state": st.feature.to(torch.int64).cpu().numpy(),
-            "head_pan": st.pan.unsqueeze(-1).cpu().numpy().copy(),
-            "monitor": st.monitor.cpu().numpy().copy(),
-            "steps": steps.to(torch.int64).reshape(-1, 1).cpu().numpy(),
-        }
+        out = observe(self.sim, steps.to(torch.int64).reshape(-1, 1), self.keys)
+        return {k: v.cpu().numpy() for k, v in out.items()}
 
     def reseed(self, seed: int | None) -> None:
         if seed is not None:
@@ -88,9 +78,7 @@ class _Core:
         return self.sim.behaviour_reward.clone(), self.sim.behaviour_steps.to(torch.int64)
 
     def done(self) -> tuple[torch.Tensor, torch.Tensor]:
-        term = self.sim.terminated()
-        trunc = (self.sim.state.t >= self.sim.config.max_steps) & ~term
-        return term, trunc
+        return self.sim.terminated(), self.sim.truncated()
 
 
 class SoccerVectorEnv(VectorEnv):
@@ -101,6 +89,10 @@ class SoccerVectorEnv(VectorEnv):
     its next ``step`` ignores the action, resets that field and returns the first observation
     with reward 0. ``reset(options={"reset_mask": mask})`` resets only the masked robots'
     fields. With ``robots_per_field > 1``, ``num_envs`` counts robots and must be a multiple.
+
+    Observation (a ``Dict`` of arrays [N, ...]):
+
+%(observation_table)s
 
     Args:
         num_envs: number of robots N.
@@ -213,6 +205,9 @@ class SoccerGymEnv(gymnasium.Env):
         out = {k: v[0] for k, v in obs.items()}
         out["feature_state"] = int(out["feature_state"])
         return out
+
+
+SoccerVectorEnv.__doc__ = SoccerVectorEnv.__doc__.replace("%(observation_table)s", "\n".join("    " + s for s in observation_rst().splitlines()))
 
 
 def _register() -> None:

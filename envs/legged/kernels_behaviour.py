@@ -9,62 +9,13 @@ from __future__ import annotations
 
 import warp as wp
 
-from .kernels import (  # noqa: F401  (names used inside Warp functions)
-    B_ALIGN_WITH_GOAL,
-    B_APPROACH_BALL,
-    B_BACKWARD_LOOK,
-    B_CHASE_BALL,
-    B_DRIBBLE_BALL,
-    B_FIND_BALL,
-    B_KICK_BALL,
-    B_LOOK_FOR_BALL,
-    B_LOOK_FOR_GOAL,
-    B_STAND_UP,
-    CMD_ARC_LEFT,
-    CMD_ARC_RIGHT,
-    CMD_BACKWARD,
-    CMD_FAST_ARC_LEFT,
-    CMD_FAST_ARC_RIGHT,
-    CMD_FAST_FORWARD,
-    CMD_FORWARD,
-    CMD_KICK,
-    CMD_LEFT,
-    CMD_ORBIT_LEFT,
-    CMD_ORBIT_RIGHT,
-    CMD_RIGHT,
-    CMD_STAND,
-    CMD_STAND_UP,
-    CMD_TURN_LEFT,
-    CMD_TURN_RIGHT,
-    CPU_FLAGS,
-    HEAD_AUTO,
-    HEAD_FORWARD,
-    HEAD_GOAL,
-    HEAD_SCAN,
-    P_ALIGNED,
-    P_BALL_FAR,
-    P_BALL_LOST,
-    P_BALL_NEAR,
-    P_BALL_SEEN,
-    P_FALLEN,
-    P_GOAL_KNOWN,
-    P_GOAL_UNKNOWN,
-    P_MISALIGNED,
-    P_STANDING,
-    P_TIMEOUT,
-    P_TRUE,
-    BehaviourParams,
-    FSMParams,
-    Params,
-    SimState,
-    fast_atan2,
-    fast_sincos,
-    field_step,
-    wrap,
-)
+from .ids import Behaviour, Command, HeadMode, Predicate
+from .kernels import field_step
+from .kernels_maths import fast_atan2, fast_sincos, wrap
+from .kernels_structs import MODULE_OPTIONS, BehaviourParams, FSMParams, Params, SimState
 
 # the same options as .kernels: field_step must compile to the same arithmetic in every module
-wp.set_module_options({"enable_backward": False, "max_unroll": 1, "cpu_compiler_flags": CPU_FLAGS})
+wp.set_module_options(MODULE_OPTIONS)
 
 __all__ = ["behaviour_kernel", "behaviour_step_kernel", "fsm_kernel", "behaviour_command"]
 
@@ -94,8 +45,8 @@ def predict(r: wp.vec4, i: int, p: Params, s: SimState):
 @wp.func
 def turn_toward(a: float):
     if a >= 0.0:
-        return CMD_TURN_LEFT
-    return CMD_TURN_RIGHT
+        return Command.TURN_LEFT
+    return Command.TURN_RIGHT
 
 
 @wp.func
@@ -103,7 +54,7 @@ def b_face(a: float, bp: BehaviourParams):
     """Turn in place until the bearing a is within face_angle."""
     if wp.abs(a) > bp.face_angle:
         return turn_toward(a)
-    return CMD_STAND
+    return Command.STAND
 
 
 @wp.func
@@ -112,8 +63,8 @@ def b_search(b: wp.vec4, steps: int, bp: BehaviourParams):
     side the ball was last seen on with the head forward (a scanning head would co-rotate with
     the body and sweep slowly). Returns (command, head mode)."""
     if steps < bp.scan_steps:
-        return CMD_STAND, HEAD_SCAN
-    return turn_toward(b[0]), HEAD_FORWARD
+        return Command.STAND, HeadMode.SCAN
+    return turn_toward(b[0]), HeadMode.FORWARD
 
 
 @wp.func
@@ -123,11 +74,11 @@ def b_walk_to(a: float, d: float, bp: BehaviourParams):
         return turn_toward(a)
     if wp.abs(a) > bp.arc_angle:
         if a > 0.0:
-            return CMD_ARC_LEFT
-        return CMD_ARC_RIGHT
+            return Command.ARC_LEFT
+        return Command.ARC_RIGHT
     if d > bp.fast_distance:
-        return CMD_FAST_FORWARD
-    return CMD_FORWARD
+        return Command.FAST_FORWARD
+    return Command.FORWARD
 
 
 @wp.func
@@ -135,8 +86,8 @@ def b_orbit(e: float):
     """Circle around the ball in front so that the goal-minus-ball bearing e shrinks
     (orbit_right turns the body left, which lowers every far bearing)."""
     if e > 0.0:
-        return CMD_ORBIT_RIGHT
-    return CMD_ORBIT_LEFT
+        return Command.ORBIT_RIGHT
+    return Command.ORBIT_LEFT
 
 
 @wp.func
@@ -150,17 +101,17 @@ def b_align(b: wp.vec4, g: wp.vec4, bp: BehaviourParams):
     if d > bp.orbit_radius + bp.orbit_slack:
         return b_walk_to(a, d, bp)
     if d < bp.orbit_radius - bp.orbit_slack:
-        return CMD_BACKWARD
+        return Command.BACKWARD
     e = wrap(g[0] - a)
     if g[3] < bp.known_cv:
         if g[3] > 0.0:
             return b_orbit(e)
-        return CMD_ORBIT_LEFT
+        return Command.ORBIT_LEFT
     if wp.abs(e) > bp.align_tol:
         return b_orbit(e)
     if wp.abs(a) > bp.center_angle:
         return turn_toward(a)
-    return CMD_STAND
+    return Command.STAND
 
 
 @wp.func
@@ -173,7 +124,7 @@ def b_kick(b: wp.vec4, g: wp.vec4, bp: BehaviourParams):
     if g[3] >= bp.known_cv:
         e = wrap(g[0] - a)
     if d <= bp.kick_distance and wp.abs(a) <= bp.kick_angle and wp.abs(e) <= bp.kick_align:
-        return CMD_KICK
+        return Command.KICK
     if wp.abs(a) > bp.turn_angle:
         return turn_toward(a)
     if wp.abs(e) > bp.kick_align:
@@ -181,10 +132,10 @@ def b_kick(b: wp.vec4, g: wp.vec4, bp: BehaviourParams):
     if d > 2.0 * bp.kick_distance:
         return b_walk_to(a, d, bp)
     if a > bp.center_angle:
-        return CMD_LEFT
+        return Command.LEFT
     if a < -bp.center_angle:
-        return CMD_RIGHT
-    return CMD_FORWARD
+        return Command.RIGHT
+    return Command.FORWARD
 
 
 @wp.func
@@ -226,8 +177,8 @@ def b_dribble(b: wp.vec4, g: wp.vec4, bp: BehaviourParams):
         if wp.abs(hu) > bp.turn_angle:
             return turn_toward(hu)
         if lat > 0.0:
-            return CMD_RIGHT
-        return CMD_LEFT
+            return Command.RIGHT
+        return Command.LEFT
     return b_push(fast_atan2(uy, ux), bp)
 
 
@@ -235,10 +186,10 @@ def b_dribble(b: wp.vec4, g: wp.vec4, bp: BehaviourParams):
 def b_push(heading: float, bp: BehaviourParams):
     """Fast walk steering toward the bearing ``heading``."""
     if heading > bp.dribble_steer:
-        return CMD_FAST_ARC_LEFT
+        return Command.FAST_ARC_LEFT
     if heading < -bp.dribble_steer:
-        return CMD_FAST_ARC_RIGHT
-    return CMD_FAST_FORWARD
+        return Command.FAST_ARC_RIGHT
+    return Command.FAST_FORWARD
 
 
 @wp.func
@@ -246,17 +197,17 @@ def behaviour_command(beh: int, b: wp.vec4, g: wp.vec4, steps: int, fallen: int,
     """(walking command, head mode) of behaviour ``beh`` from the (predicted) ball and
     target-goal records b, g = (θ, d, s, CV); ``steps`` counts ticks since it started."""
     if fallen > 0:
-        return CMD_STAND_UP, HEAD_FORWARD
+        return Command.STAND_UP, HeadMode.FORWARD
     known = b[3] >= bp.known_cv
-    head = HEAD_AUTO
-    cmd = CMD_STAND
-    if beh == B_STAND_UP:
-        cmd = CMD_STAND
-    elif beh == B_BACKWARD_LOOK:
+    head = HeadMode.AUTO
+    cmd = Command.STAND
+    if beh == Behaviour.STAND_UP:
+        cmd = Command.STAND
+    elif beh == Behaviour.BACKWARD_LOOK:
         if steps < bp.backward_steps:
-            cmd = CMD_BACKWARD
-    elif beh == B_LOOK_FOR_GOAL:
-        head = HEAD_GOAL
+            cmd = Command.BACKWARD
+    elif beh == Behaviour.LOOK_FOR_GOAL:
+        head = HeadMode.GOAL
         if g[3] >= bp.known_cv:
             if known:
                 cmd = b_face(b[0], bp)
@@ -265,27 +216,27 @@ def behaviour_command(beh: int, b: wp.vec4, g: wp.vec4, steps: int, fallen: int,
         elif b[1] > bp.orbit_radius + bp.orbit_slack or wp.abs(b[0]) > bp.turn_angle:
             cmd = b_walk_to(b[0], b[1], bp)
         elif steps >= bp.scan_steps:
-            cmd = CMD_ORBIT_LEFT  # never seen: any way round
+            cmd = Command.ORBIT_LEFT  # never seen: any way round
             if g[3] > 0.0:
                 cmd = b_orbit(wrap(g[0] - b[0]))  # toward the goal's remembered side
     elif not known:
         cmd, head = b_search(b, steps, bp)
-    elif beh == B_FIND_BALL or beh == B_LOOK_FOR_BALL:
+    elif beh == Behaviour.FIND_BALL or beh == Behaviour.LOOK_FOR_BALL:
         cmd = b_face(b[0], bp)
-    elif beh == B_CHASE_BALL:
+    elif beh == Behaviour.CHASE_BALL:
         cmd = b_walk_to(b[0], b[1], bp)
-    elif beh == B_APPROACH_BALL:
+    elif beh == Behaviour.APPROACH_BALL:
         if b[1] <= bp.approach_stop:
             cmd = b_face(b[0], bp)
         else:
             cmd = b_walk_to(b[0], b[1], bp)
-    elif beh == B_ALIGN_WITH_GOAL:
+    elif beh == Behaviour.ALIGN_WITH_GOAL:
         if g[3] < bp.goal_refresh_cv:
-            head = HEAD_GOAL
+            head = HeadMode.GOAL
         cmd = b_align(b, g, bp)
-    elif beh == B_KICK_BALL:
+    elif beh == Behaviour.KICK_BALL:
         cmd = b_kick(b, g, bp)
-    elif beh == B_DRIBBLE_BALL:
+    elif beh == Behaviour.DRIBBLE_BALL:
         cmd = b_dribble(b, g, bp)
     return cmd, head
 
@@ -361,29 +312,29 @@ def fsm_predicate(pred: int, b: wp.vec4, g: wp.vec4, fallen: int, steps: int, fp
     e = wrap(g[0] - b[0])
     goal_known = g[3] >= fp.goal_cv
     res = False
-    if pred == P_TRUE:
+    if pred == Predicate.TRUE:
         res = True
-    elif pred == P_FALLEN:
+    elif pred == Predicate.FALLEN:
         res = fallen > 0
-    elif pred == P_STANDING:
+    elif pred == Predicate.STANDING:
         res = fallen == 0
-    elif pred == P_BALL_SEEN:
+    elif pred == Predicate.BALL_SEEN:
         res = b[3] >= fp.seen_cv
-    elif pred == P_BALL_LOST:
+    elif pred == Predicate.BALL_LOST:
         res = b[3] < fp.lost_cv
-    elif pred == P_BALL_NEAR:
+    elif pred == Predicate.BALL_NEAR:
         res = b[3] >= fp.lost_cv and b[1] <= fp.near_d and wp.abs(b[0]) <= fp.near_a
-    elif pred == P_BALL_FAR:
+    elif pred == Predicate.BALL_FAR:
         res = b[1] > fp.far_d
-    elif pred == P_GOAL_KNOWN:
+    elif pred == Predicate.GOAL_KNOWN:
         res = goal_known
-    elif pred == P_GOAL_UNKNOWN:
+    elif pred == Predicate.GOAL_UNKNOWN:
         res = not goal_known
-    elif pred == P_ALIGNED:
+    elif pred == Predicate.ALIGNED:
         res = goal_known and b[1] <= fp.aligned_d and wp.abs(b[0]) <= fp.aligned_ba and wp.abs(e) <= fp.aligned_ga
-    elif pred == P_MISALIGNED:
+    elif pred == Predicate.MISALIGNED:
         res = goal_known and wp.abs(e) > fp.misaligned_ga
-    elif pred == P_TIMEOUT:
+    elif pred == Predicate.TIMEOUT:
         res = steps >= fp.timeout_steps
     return res
 

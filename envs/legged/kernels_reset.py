@@ -5,23 +5,14 @@ from __future__ import annotations
 import warp as wp
 
 from ..noise import noise_state
-from .kernels import (  # noqa: F401  (names used inside Warp functions)
-    CMD_STAND,
-    CPU_FLAGS,
-    HEAD_AUTO,
-    NUM_OBJECTS,
-    STREAM_REFRESH,
-    STREAM_RESET,
-    Params,
-    SimState,
-    finish_robot,
-    perceive,
-    push_out,
-    wrap,
-)
+from .ids import NUM_OBJECTS, Command, HeadMode
+from .kernels_collision import push_out
+from .kernels_maths import STREAM_REFRESH, STREAM_RESET, wrap
+from .kernels_perception import finish_robot, perceive
+from .kernels_structs import MODULE_OPTIONS, Params, SimState
 
-# the same options as .kernels: field_step must compile to the same arithmetic in every module
-wp.set_module_options({"enable_backward": False, "max_unroll": 1, "cpu_compiler_flags": CPU_FLAGS})
+# the same options as .kernels: perceive must compile to the same arithmetic in every module
+wp.set_module_options(MODULE_OPTIONS)
 
 __all__ = ["reset_kernel", "refresh_kernel"]
 
@@ -32,10 +23,10 @@ __all__ = ["reset_kernel", "refresh_kernel"]
 @wp.func
 def clear_robot(i: int, p: Params, s: SimState):
     for k in range(s.cmd_buf.shape[1]):
-        s.cmd_buf[i, k] = CMD_STAND
-    s.cmd[i] = CMD_STAND
-    s.exec_cmd[i] = CMD_STAND
-    s.head_cmd[i] = HEAD_AUTO
+        s.cmd_buf[i, k] = Command.STAND
+    s.cmd[i] = Command.STAND
+    s.exec_cmd[i] = Command.STAND
+    s.head_cmd[i] = HeadMode.AUTO
     s.fallen[i] = 0
     s.pan[i] = 0.0
     s.scan_dir[i] = 1.0

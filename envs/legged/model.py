@@ -21,23 +21,11 @@ from dataclasses import dataclass, fields
 
 import torch
 
-from .config import COMMANDS, SoccerConfig
-from .kernels import NUM_OBJECTS, Params
+from .config import SoccerConfig
+from .ids import COMMANDS, NUM_OBJECTS, Command
+from .kernels_structs import Params
 
-__all__ = ["SoccerModel", "SoccerState", "SoccerControl", "OBJECTS", "field_segments", "field_posts", "field_landmarks"]
-
-OBJECTS: tuple[str, ...] = (
-    "ball",
-    "target_goal",
-    "own_goal",
-    "landmark_top_left",  # (-L/2, +W/2)
-    "landmark_top_mid",  # (0, +W/2)
-    "landmark_top_right",  # (+L/2, +W/2)
-    "landmark_bottom_left",
-    "landmark_bottom_mid",
-    "landmark_bottom_right",
-)
-assert len(OBJECTS) == NUM_OBJECTS
+__all__ = ["SoccerModel", "SoccerState", "SoccerControl", "field_segments", "field_posts", "field_landmarks"]
 
 
 def field_segments(cfg: SoccerConfig) -> torch.Tensor:
@@ -78,7 +66,7 @@ def field_posts(cfg: SoccerConfig) -> torch.Tensor:
 
 
 def field_landmarks(cfg: SoccerConfig) -> torch.Tensor:
-    """Landmark positions [6, 2] in the order of :data:`OBJECTS` [3:]."""
+    """Landmark positions [6, 2] in the order of :data:`~.ids.OBJECTS` [3:]."""
     hl, y = cfg.field.length / 2, cfg.field.width / 2 + cfg.field.landmark_offset
     return torch.tensor([[-hl, y], [0.0, y], [hl, y], [-hl, -y], [0.0, -y], [hl, -y]], dtype=torch.float32)
 
@@ -251,8 +239,8 @@ class SoccerState:
     behaviours or the FSM, read by the step kernel).
     """
 
-    cmd: torch.Tensor  # [N] int32 walking command index (control)
-    head_cmd: torch.Tensor  # [N] int32 head mode (control): 0 auto, 1 scan, 2 forward, 3 goal
+    cmd: torch.Tensor  # [N] int32 walking command, index into COMMANDS (control)
+    head_cmd: torch.Tensor  # [N] int32 head mode, index into HEAD_MODES (control)
     pose: torch.Tensor  # [N, 3] (x [m], y [m], theta [rad])
     ball_pos: torch.Tensor  # [F, 2] [m]
     ball_vel: torch.Tensor  # [F, 2] [m/s]
@@ -292,13 +280,13 @@ class SoccerState:
 
         i32 = torch.int32
         return cls(
-            cmd=torch.full((N,), 10, dtype=i32, device=dev),
+            cmd=torch.full((N,), Command.STAND, dtype=i32, device=dev),
             head_cmd=z(N, dtype=i32),
             pose=z(N, 3),
             ball_pos=z(F, 2),
             ball_vel=z(F, 2),
-            cmd_buf=torch.full((N, D), 10, dtype=i32, device=dev),
-            exec_cmd=torch.full((N,), 10, dtype=i32, device=dev),
+            cmd_buf=torch.full((N, D), Command.STAND, dtype=i32, device=dev),
+            exec_cmd=torch.full((N,), Command.STAND, dtype=i32, device=dev),
             fallen=z(N, dtype=i32),
             pan=z(N),
             scan_dir=torch.ones(N, device=dev),
@@ -325,7 +313,8 @@ class SoccerState:
     def warp(self):
         """The Warp :class:`SimState` struct of zero-copy views (make once, reuse every launch)."""
         from fuzzyrl.warp_util import view
-        from .kernels import SimState
+
+        from .kernels_structs import SimState
 
         wp = _wp()
         vec = {"pose": wp.vec3, "ball_pos": wp.vec2, "ball_vel": wp.vec2, "rec": wp.vec4, "lmap": wp.vec4, "odo": wp.vec4, "rvel": wp.vec2}
@@ -353,10 +342,10 @@ class SoccerState:
 class SoccerControl:
     """The action of one primitive step (views of :class:`SoccerState`'s control buffers).
 
-    ``command``: [N] int32 walking command index into :data:`~.config.COMMANDS`;
-    ``head``: [N] int32 head mode (0 auto: track the ball when known, else scan; 1 scan;
-    2 forward; 3 track the target goal when known, else scan). Written by the env, the scripted
-    behaviours or the FSM; read by the step kernel.
+    ``command``: [N] int32 walking command, index into :data:`~.ids.COMMANDS`;
+    ``head``: [N] int32 head mode, index into :data:`~.ids.HEAD_MODES` (auto: track the ball
+    when known, else scan; scan; forward; goal: track the target goal when known, else scan).
+    Written by the env, the scripted behaviours or the FSM; read by the step kernel.
     """
 
     command: torch.Tensor

@@ -10,7 +10,7 @@ torch.Size([8, 9, 4])
 >>> steps = sim.step_behaviour(torch.full((8,), 1))  # chase_ball until the feature state changes
 
 Shapes: N = num_fields x robots_per_field robots, F = num_fields fields, O = 9 objects in the
-order of :data:`~fuzzyrl.envs.legged.model.OBJECTS` (ball, target goal, own goal, six
+order of :data:`~fuzzyrl.envs.legged.ids.OBJECTS` (ball, target goal, own goal, six
 landmarks). Robot i lives on field i // robots_per_field.
 
 Autoreset: none. A field whose goal is scored keeps stepping (its goal stays latched) until it is
@@ -24,9 +24,10 @@ from collections.abc import Sequence
 
 import torch
 
-from .behaviours import BEHAVIOURS, BehaviourConfig
-from .config import COMMANDS, SoccerConfig
-from .model import OBJECTS, SoccerModel, SoccerState
+from .behaviours import BehaviourConfig
+from .config import SoccerConfig
+from .ids import HeadMode
+from .model import SoccerModel, SoccerState
 from .plays import Start, start_boxes
 
 __all__ = ["SoccerSim"]
@@ -61,6 +62,7 @@ class SoccerSim:
         import warp as wp
 
         from fuzzyrl.warp_util import init, torch_device, view, warp_device
+
         from . import kernels, kernels_behaviour, kernels_reset
 
         init()
@@ -153,23 +155,6 @@ class SoccerSim:
             self.state.episode.zero_()
         self._rebuild()
 
-    @property
-    def seed(self) -> int:
-        return self._seed
-
-    # ------------------------------------------------------------------ names
-    @property
-    def command_names(self) -> tuple[str, ...]:
-        return COMMANDS
-
-    @property
-    def behaviour_names(self) -> tuple[str, ...]:
-        return BEHAVIOURS
-
-    @property
-    def object_names(self) -> tuple[str, ...]:
-        return OBJECTS
-
     # ------------------------------------------------------------------ masks
     def _field_mask(self, mask: torch.Tensor | None) -> torch.Tensor:
         """Robot mask [N] (or field mask [F]) -> int32 field mask [F] in the shared buffer."""
@@ -220,15 +205,16 @@ class SoccerSim:
         """One primitive step of every field.
 
         Args:
-            command: [N] walking command indices (into :data:`COMMANDS`); None keeps the commands
-                already in the control buffer (written by :meth:`act` or an FSM).
-            head: [N] head modes or one int (0 auto, 1 scan, 2 forward, 3 goal); None: auto when
-                ``command`` is given, else keep the buffer.
+            command: [N] walking command ids (into :data:`~.ids.COMMANDS`); None keeps the
+                commands already in the control buffer (written by :meth:`act` or an FSM).
+            head: [N] head mode ids or one (into :data:`~.ids.HEAD_MODES`: auto, scan, forward,
+                goal; e.g. ``HeadMode.FORWARD``); None: auto when ``command`` is given, else
+                keep the buffer.
         """
         if command is not None:
             self.state.cmd.copy_(command)
             if head is None:
-                self.state.head_cmd.zero_()
+                self.state.head_cmd.fill_(HeadMode.AUTO)
         if head is not None:
             if isinstance(head, int):
                 self.state.head_cmd.fill_(head)
@@ -238,19 +224,12 @@ class SoccerSim:
 
     def act(self, behaviour: torch.Tensor) -> None:
         """Write the scripted behaviours' commands for the current local map into the control
-        buffer ([N] behaviour ids into :data:`BEHAVIOURS`); a following ``step()`` executes them.
+        buffer ([N] behaviour ids into :data:`~.ids.BEHAVIOURS`); a following ``step()`` executes them.
 
         Behaviours decide on the local map predicted past the robot's pending (delayed)
         commands, and count their own ticks (reset with :meth:`start_behaviour`)."""
         self._beh.copy_(behaviour)
         self._act_cmd.launch(stream=self._stream)
-
-    def behaviour_commands(self, behaviour: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """What the scripted behaviours [N] would do now: (walking command [N], head mode [N])
-        as new int64 tensors (e.g. a demonstrator's action for learning from demonstration, P3).
-        Also writes them into the control buffer, like :meth:`act`."""
-        self.act(behaviour)
-        return self.state.cmd.to(torch.int64), self.state.head_cmd.to(torch.int64)
 
     def start_behaviour(self, mask: torch.Tensor | None = None) -> None:
         """Restart the behaviour step counters (the scripted behaviours' internal time)."""
@@ -334,12 +313,6 @@ class SoccerSim:
 
     # ------------------------------------------------------------------ observations
     @property
-    def control(self):
-        """:class:`~fuzzyrl.envs.legged.model.SoccerControl`: the command and head-mode buffers
-        (the next :meth:`step` without arguments executes them)."""
-        return self.state.control
-
-    @property
     def local_map(self) -> torch.Tensor:
         """[N, 9, 4] B(theta [rad], d [m], s [px], CV) per object, theta relative to the heading."""
         return self.state.lmap
@@ -354,11 +327,6 @@ class SoccerSim:
         """[N, 4] bool feature events (p1 ball found, p2 ball near, p3 behind ball, p4 aligned)."""
         s = self.state.feature
         return torch.stack([(s >> 3) & 1, (s >> 2) & 1, (s >> 1) & 1, s & 1], dim=-1).bool()
-
-    @property
-    def monitor(self) -> torch.Tensor:
-        """[N, 7] overhead monitor (true state): robot x, y, theta, ball x, y, vx, vy."""
-        return self.state.monitor
 
     @property
     def reward(self) -> torch.Tensor:

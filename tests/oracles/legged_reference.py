@@ -17,14 +17,14 @@ import math
 
 import numpy as np
 import torch
-
 from fuzzyrl.envs.legged.config import SoccerConfig
+from fuzzyrl.envs.legged.ids import Command, HeadMode
 from fuzzyrl.envs.legged.model import SoccerModel
 
 __all__ = ["TorchSoccer", "NumpySoccer"]
 
-STAND, KICK = 10, 9
-HEAD_AUTO, HEAD_SCAN, HEAD_FORWARD, HEAD_GOAL = 0, 1, 2, 3
+STAND, KICK = int(Command.STAND), int(Command.KICK)
+HEAD_AUTO, HEAD_SCAN, HEAD_FORWARD, HEAD_GOAL = (int(m) for m in (HeadMode.AUTO, HeadMode.SCAN, HeadMode.FORWARD, HeadMode.GOAL))
 KEYS = ("pose", "ball_pos", "ball_vel", "cmd_buf", "pan", "scan_dir", "rec", "lmap", "feature", "monitor", "reward", "goal", "prev_dist", "prev_angle", "t")
 
 

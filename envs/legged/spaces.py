@@ -1,0 +1,137 @@
+"""The observation table of the legged soccer envs, rendered by both adapters.
+
+Each row of :func:`observation_keys` gives one observation key: its per-robot shape, dtype,
+bounds, unit and meaning, and how it is read from the simulator. The TorchRL adapter
+(:class:`~.env.SoccerEnv`) makes its ``observation_spec`` from these rows, the Gymnasium
+adapters (:class:`~.gym.SoccerVectorEnv`, :class:`~.gym.SoccerGymEnv`) their
+``observation_space``, and both read the values with :func:`observe`; the observation tables in
+their docstrings are rendered from the rows too (:func:`observation_rst`).
+
+Bounds are hard where the simulator guarantees them (angles, certainty values, the head's pan
+range, counts) and an envelope elsewhere, which values stay inside in practice: ``BIG`` =
+100 m or m/s for distances, positions and speeds (beyond any field, odometry drift or ball
+speed), and the image area times ``1 + 10 * perception.size_noise`` for the blob size ``s``
+(its Gaussian noise is applied after the blob is clipped to the image area, so a goal seen from
+up close reads above the image area). Gymnasium gets every bound as a ``Box``; TorchRL renders
+a row with envelope bounds as ``Unbounded``, one with hard bounds as ``Bounded``, and the
+categorical rows as ``Categorical``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import torch
+
+from .config import SoccerConfig
+from .ids import COMMANDS, NUM_OBJECTS
+
+__all__ = ["LEVELS", "BIG", "ObservationKey", "observation_keys", "observe", "num_actions", "observation_rst"]
+
+LEVELS: tuple[str, ...] = ("primitive", "behaviour")
+"""Action levels: a walking command per step, or a scripted behaviour until the feature state
+changes (P2's temporally extended actions)."""
+
+BIG = 100.0
+"""Envelope [m or m/s] of the observations the simulator does not bound itself."""
+
+
+@dataclass(frozen=True)
+class ObservationKey:
+    """One observation key; the adapters prepend the batch dimension N to ``shape``."""
+
+    key: str
+    """the observation's name (TensorDict key / Gymnasium Dict key)"""
+    shape: tuple[int, ...]
+    """shape per robot"""
+    dtype: torch.dtype
+    """dtype of the values (the Gymnasium adapter uses the same NumPy dtype)"""
+    low: tuple[float, ...] | float
+    """lower bound, broadcast to ``shape`` (e.g. one value per last-dimension column)"""
+    high: tuple[float, ...] | float
+    """upper bound, broadcast to ``shape``"""
+    unit: str
+    """units of the values (per column where they differ)"""
+    meaning: str
+    """what the values are, one line"""
+    categories: int = 0
+    """> 0: the values are the integers (or bools) 0 .. categories - 1 (low/high unused)"""
+    read: Callable[[object], torch.Tensor] | None = None
+    """sim -> [N, *shape] tensor of ``dtype`` (fresh, not a live buffer); None: given by the
+    adapter (``steps``)"""
+    hard: bool = True
+    """the bounds are guaranteed (False: an envelope, see the module docstring)"""
+    optional: bool = False
+    """the TorchRL adapter leaves it out with ``monitor=False``"""
+
+    def bounds(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """(low, high) as float64 tensors of ``shape``."""
+        lo = torch.as_tensor(self.low, dtype=torch.float64).expand(self.shape)
+        hi = torch.as_tensor(self.high, dtype=torch.float64).expand(self.shape)
+        return lo, hi
+
+
+def observation_keys(config: SoccerConfig, *, monitor: bool = True) -> tuple[ObservationKey, ...]:
+    """The observation rows of a world (bounds depend on the head's pan range)."""
+    per = config.perception
+    pan = per.pan_limit
+    s_max = per.image_width * per.image_height * (1.0 + 10.0 * per.size_noise)
+    rows = (
+        ObservationKey(
+            "local_map", (NUM_OBJECTS, 4), torch.float32,
+            (-math.pi, 0.0, 0.0, 0.0), (math.pi, BIG, s_max, 1.0), "rad, m, px, 1",
+            "B(θ, d, s, CV) for ball, target goal, own goal and six landmarks (zeros if never seen)",
+            read=lambda sim: sim.state.lmap.clone(), hard=False,
+        ),
+        ObservationKey(
+            "feature_state", (), torch.int64, 0, 15, "",
+            "P2 feature state 8·p1 + 4·p2 + 2·p3 + p4 (0..15)",
+            categories=16, read=lambda sim: sim.state.feature.to(torch.int64),
+        ),
+        ObservationKey(
+            "head_pan", (1,), torch.float32, -pan, pan, "rad", "head pan, within ±perception.pan_limit",
+            read=lambda sim: sim.state.pan.unsqueeze(-1).clone(),
+        ),
+        ObservationKey(
+            "fallen", (1,), torch.bool, 0, 1, "", "the robot is down (falls are off by default)",
+            categories=2, read=lambda sim: (sim.state.fallen > 0).unsqueeze(-1),
+        ),
+        ObservationKey(
+            "monitor", (7,), torch.float32,
+            (-BIG, -BIG, -math.pi, -BIG, -BIG, -BIG, -BIG), (BIG, BIG, math.pi, BIG, BIG, BIG, BIG),
+            "m, m, rad, m, m, m/s, m/s",
+            "overhead monitor, true robot x, y, θ and ball x, y, vx, vy (for rewards and teachers)",
+            read=lambda sim: sim.state.monitor.clone(), hard=False, optional=True,
+        ),
+        ObservationKey(
+            "steps", (1,), torch.int64, 0, 2**31 - 1, "steps",
+            "primitive steps the last action took (1 at the primitive level, 0 after a reset)",
+        ),
+    )
+    return tuple(r for r in rows if monitor or not r.optional)
+
+
+def observe(sim, steps: torch.Tensor, keys: Sequence[ObservationKey]) -> dict[str, torch.Tensor]:
+    """The observation of every robot: {key: [N, *shape] tensor}; ``steps`` [N, 1] int64."""
+    return {r.key: (steps if r.read is None else r.read(sim)) for r in keys}
+
+
+def num_actions(level: str, behaviours: Sequence[str]) -> int:
+    """Size of the discrete action set: the walking commands, or the behaviour-level set."""
+    if level not in LEVELS:
+        raise ValueError(f"level: {level!r} is not one of {', '.join(LEVELS)}")
+    return len(COMMANDS) if level == "primitive" else len(behaviours)
+
+
+def observation_rst() -> str:
+    """The observation table as reStructuredText (for the adapters' docstrings)."""
+    rows = [(f"``{r.key}``", str(["N", *r.shape]).replace("'", ""), str(r.dtype).removeprefix("torch."), r.unit or "-", r.meaning + (" (``SoccerEnv(monitor=False)`` leaves it out)" if r.optional else ""))
+            for r in observation_keys(SoccerConfig())]
+    head = ("key", "shape", "dtype", "unit", "meaning")
+    widths = [max(len(x[k]) for x in [head, *rows]) for k in range(4)]
+    rule = "  ".join("=" * w for w in widths) + "  " + "=" * 40
+    lines = [rule, "  ".join(h.ljust(w) for h, w in zip(head[:4], widths)) + "  " + head[4], rule]
+    lines += ["  ".join(c.ljust(w) for c, w in zip(x[:4], widths)) + "  " + x[4] for x in rows]
+    return "\n".join([*lines, rule])
