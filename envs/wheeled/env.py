@@ -13,19 +13,11 @@ Action
     ``"action"`` ``[N, 2]`` float32: left and right wheel speed (m/s), bounded by the robot's
     ``max_wheel_speed`` in the spec; negative values drive backwards.
 
-Observation (one key per sensor group of the layout, plus bookkeeping)
-
-    ============ ========= ======= =======================================================
-    key          shape     unit    meaning
-    ============ ========= ======= =======================================================
-    ``sonar``    [N, 7]    m       P1 sonars LFS, MFS, RFS, LSF, LSB, RSF, RSB
-    ``laser``    [N, 177]  m       P4 laser, scanner 0..176 degrees (0 = robot's right)
-    ``ring``     [N, 16]   m       P4 sonar ring
-    ``beacon``   [N, 3]    rad, m  bearing (CCW +), distance, visible (P1 layouts)
-    ``bumper``   [N, 1]    bool    the last step ended in a contact
-    ``pose``     [N, 3]    m, rad  x, y, heading (for plots and privileged baselines)
-    ``odometry`` [N, 1]    m       path length this episode
-    ============ ========= ======= =======================================================
+Observation
+    One key per sensor group of the layout (P1: ``sonar [N, 7]``; P4: ``laser [N, 177]``,
+    ``ring [N, 16]``, metres), then ``beacon [N, 3]`` (P1 layouts), ``bumper [N, 1]`` bool,
+    ``pose [N, 3]`` and ``odometry [N, 1]``. The table of keys, shapes, bounds, dtypes and units
+    is :mod:`~fuzzyrl.envs.wheeled.spaces`, which the Gymnasium adapter renders too.
 
 Rewards, termination
     From the task (:mod:`~fuzzyrl.envs.wheeled.tasks`): :class:`MazeEscapeTask` for P1 (distance
@@ -53,7 +45,6 @@ torch.Size([8, 20, 7])
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import torch
@@ -64,9 +55,26 @@ from torchrl.envs import EnvBase
 from .maps import Map
 from .robot import RobotConfig, SensorLayout
 from .sim import WheeledSim
+from .spaces import Key, action_key, observation_keys, observe
 from .tasks import Task
 
 __all__ = ["WheeledEnv"]
+
+
+def _spec(key: Key, n: int, device) -> Bounded | Unbounded | Categorical:
+    """The TorchRL spec ``[n, *key.shape]`` of a table row: ``Categorical(2)`` for bool,
+    ``Bounded`` where every bound is finite, else ``Unbounded``."""
+    shape = (n, *key.shape)
+    dtype = getattr(torch, key.dtype)
+    if key.dtype == "bool":
+        return Categorical(2, shape=shape, dtype=dtype, device=device)
+    if not key.bounded:
+        return Unbounded(shape=shape, dtype=dtype, device=device)
+    low, high = (
+        torch.tensor(b, dtype=dtype, device=device).reshape(key.shape).expand(shape).clone()
+        for b in (key.low, key.high)
+    )
+    return Bounded(low=low, high=high, shape=shape, dtype=dtype, device=device)
 
 
 class WheeledEnv(EnvBase):
@@ -112,41 +120,17 @@ class WheeledEnv(EnvBase):
         self.task.bind(self.sim.model)
         self.max_steps = int(max_steps)
         self.jitter = tuple(float(v) for v in jitter)
-        self._groups = self.sim.model.layout.groups()
         self._make_specs()
 
-    # ---- specs --------------------------------------------------------------------------
+    # ---- specs (rendered from the table in .spaces) ----------------------------------------
     def _make_specs(self) -> None:
         N = self.batch_size[0]
         dev = self.device
-        lay = self.sim.model.layout
-        obs = {}
-        for name, sl in self._groups.items():
-            high = torch.tensor(
-                [s.max_range for s in lay.sensors[sl]], dtype=torch.float32, device=dev
-            )
-            k = high.numel()
-            obs[name] = Bounded(
-                low=torch.zeros(N, k, device=dev),
-                high=high.expand(N, k).clone(),
-                shape=(N, k),
-                dtype=torch.float32,
-                device=dev,
-            )
-        if lay.beacon is not None:
-            low = torch.tensor([-math.pi, 0.0, 0.0], device=dev).expand(N, 3).clone()
-            high = torch.tensor([math.pi, 1.0e6, 1.0], device=dev).expand(N, 3).clone()
-            obs["beacon"] = Bounded(
-                low=low, high=high, shape=(N, 3), dtype=torch.float32, device=dev
-            )
-        obs["bumper"] = Categorical(2, shape=(N, 1), dtype=torch.bool, device=dev)
-        obs["pose"] = Unbounded(shape=(N, 3), dtype=torch.float32, device=dev)
-        obs["odometry"] = Unbounded(shape=(N, 1), dtype=torch.float32, device=dev)
-        self.observation_spec = Composite(obs, shape=(N,), device=dev)
-        vmax = float(self.sim.model.robot.max_wheel_speed)
-        self.action_spec = Bounded(
-            low=-vmax, high=vmax, shape=(N, 2), dtype=torch.float32, device=dev
+        self._keys = observation_keys(self.sim.model.layout)
+        self.observation_spec = Composite(
+            {k.name: _spec(k, N, dev) for k in self._keys}, shape=(N,), device=dev
         )
+        self.action_spec = _spec(action_key(self.sim.model.robot), N, dev)
         self.reward_spec = Unbounded(shape=(N, 1), dtype=torch.float32, device=dev)
         self.done_spec = Composite(
             done=Categorical(2, shape=(N, 1), dtype=torch.bool, device=dev),
@@ -156,17 +140,8 @@ class WheeledEnv(EnvBase):
             device=dev,
         )
 
-    # ---- observation --------------------------------------------------------------------
     def _observation(self) -> dict[str, torch.Tensor]:
-        s = self.sim.state
-        ranges = s.ranges
-        out = {name: ranges[:, sl].clone() for name, sl in self._groups.items()}
-        if self.sim.model.layout.beacon is not None:
-            out["beacon"] = s.beacon.clone()
-        out["bumper"] = s.bumper[:, None].clone()
-        out["pose"] = s.pose.clone()
-        out["odometry"] = s.odometry[:, None].clone()
-        return out
+        return observe(self._keys, self.sim.state)
 
     # ---- EnvBase hooks ------------------------------------------------------------------
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:

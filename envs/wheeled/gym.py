@@ -9,15 +9,16 @@
 * :class:`WheeledGymEnv` (``gymnasium.Env``): one robot, for ``gymnasium.utils.env_checker``
   and single-env code.
 
-Observations are a ``spaces.Dict`` with the same keys as :class:`~fuzzyrl.envs.wheeled.env.WheeledEnv`
-(one per sensor group, ``beacon``, ``bumper``, ``pose``, ``odometry``); actions are wheel speeds
-``[2]`` (m/s) per sub-env. Seeding: ``reset(seed=s)`` sets every robot's noise seed to ``s``
-(and robot ``i`` keys its noise on ``i``), so results are reproducible and independent of N.
+Observations are a ``spaces.Dict`` of ``Box`` spaces with the keys, shapes, bounds and dtypes of
+:class:`~fuzzyrl.envs.wheeled.env.WheeledEnv`: both adapters render the table in
+:mod:`~fuzzyrl.envs.wheeled.spaces` (one key per sensor group, ``beacon``, ``bumper`` (bool),
+``pose``, ``odometry``). Actions are wheel speeds ``[2]`` (m/s) per sub-env. Seeding:
+``reset(seed=s)`` sets every robot's noise seed to ``s`` (and robot ``i`` keys its noise on
+``i``), so results are reproducible and independent of N.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -31,40 +32,21 @@ from gymnasium.vector.utils import batch_space
 from .maps import Map
 from .robot import RobotConfig, SensorLayout
 from .sim import WheeledSim
+from .spaces import Key, action_key, observation_keys, observe
 from .tasks import Task
 
 __all__ = ["WheeledVectorEnv", "WheeledGymEnv"]
 
 
-def _single_spaces(sim: WheeledSim) -> tuple[spaces.Dict, spaces.Box]:
-    lay = sim.model.layout
-    obs = {}
-    for name, sl in lay.groups().items():
-        high = np.asarray([s.max_range for s in lay.sensors[sl]], dtype=np.float32)
-        obs[name] = spaces.Box(np.zeros_like(high), high, dtype=np.float32)
-    if lay.beacon is not None:
-        obs["beacon"] = spaces.Box(
-            np.array([-math.pi, 0.0, 0.0], np.float32),
-            np.array([math.pi, 1.0e6, 1.0], np.float32),
-            dtype=np.float32,
-        )
-    obs["bumper"] = spaces.MultiBinary(1)
-    obs["pose"] = spaces.Box(-1.0e6, 1.0e6, shape=(3,), dtype=np.float32)
-    obs["odometry"] = spaces.Box(0.0, 1.0e9, shape=(1,), dtype=np.float32)
-    vmax = float(sim.model.robot.max_wheel_speed)
-    return spaces.Dict(obs), spaces.Box(-vmax, vmax, shape=(2,), dtype=np.float32)
+def _space(key: Key) -> spaces.Box:
+    """The Gymnasium ``Box`` of a table row: its shape, dtype and bounds."""
+    dtype = np.dtype(key.dtype)
+    low, high = (np.asarray(b, dtype=dtype).reshape(key.shape) for b in (key.low, key.high))
+    return spaces.Box(low, high, shape=key.shape, dtype=dtype)
 
 
-def _observation(sim: WheeledSim) -> dict[str, np.ndarray]:
-    s = sim.state
-    ranges = s.ranges.cpu().numpy()  # on CPU this shares the state's memory: copy below
-    out = {name: ranges[:, sl].copy() for name, sl in sim.model.layout.groups().items()}
-    if sim.model.layout.beacon is not None:
-        out["beacon"] = s.beacon.cpu().numpy().copy()
-    out["bumper"] = s.bumper.cpu().numpy().astype(np.int8)[:, None]
-    out["pose"] = s.pose.cpu().numpy().copy()
-    out["odometry"] = s.odometry.cpu().numpy().copy()[:, None]
-    return out
+def _observation(keys: list[Key], sim: WheeledSim) -> dict[str, np.ndarray]:
+    return {name: v.cpu().numpy() for name, v in observe(keys, sim.state).items()}
 
 
 class WheeledVectorEnv(VectorEnv):
@@ -108,7 +90,9 @@ class WheeledVectorEnv(VectorEnv):
         self.max_steps = int(max_steps)
         self.jitter = jitter
         self.num_envs = int(num_envs)
-        self.single_observation_space, self.single_action_space = _single_spaces(self.sim)
+        self._keys = observation_keys(self.sim.model.layout)
+        self.single_observation_space = spaces.Dict({k.name: _space(k) for k in self._keys})
+        self.single_action_space = _space(action_key(self.sim.model.robot))
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._prev_done = np.zeros(self.num_envs, dtype=np.bool_)
@@ -150,7 +134,7 @@ class WheeledVectorEnv(VectorEnv):
             self._prev_done[:] = False
         else:
             self._prev_done[mask] = False
-        return _observation(self.sim), {}
+        return _observation(self._keys, self.sim), {}
 
     def step(self, actions):
         a = torch.as_tensor(
@@ -172,7 +156,7 @@ class WheeledVectorEnv(VectorEnv):
         terminated[prev] = False
         truncated[prev] = False
         self._prev_done = terminated | truncated
-        return _observation(self.sim), reward, terminated, truncated, {}
+        return _observation(self._keys, self.sim), reward, terminated, truncated, {}
 
     def close_extras(self, **kwargs):
         pass
@@ -199,7 +183,7 @@ class WheeledGymEnv(gym.Env):
         vec.sim.step(a)
         reward, terminated = vec.task.evaluate(vec.sim.model, vec.sim.state)
         truncated = (vec.sim.state.step >= vec.max_steps) & ~terminated
-        obs = _observation(vec.sim)
+        obs = _observation(vec._keys, vec.sim)
         return (
             {k: v[0].copy() for k, v in obs.items()},
             float(reward[0]),

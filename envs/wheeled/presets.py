@@ -10,18 +10,18 @@ The wheeled simulator's vocabulary:
 * a **task** (:mod:`~fuzzyrl.envs.wheeled.tasks`) turns the state into reward and termination;
 * a **preset** names one of each, for one paper:
 
-====== ======================================== ============================================ ====== ==================
-preset robot                                    layout                                       dt     task
-====== ======================================== ============================================ ====== ==================
-``p1`` :func:`p1_robot`: 25 cm disc, 0.3 m/s    :func:`p1_layout`: 7 sonar cones + IR beacon 0.1 s  ``MazeEscapeTask``
-``p4`` :func:`p4_robot`: Pioneer 3-DX rectangle :func:`p4_layout`: 177-beam laser + 16 sonars 0.3 s  ``WallFollowTask``
-====== ======================================== ============================================ ====== ==================
+====== ============================ ========================================== ===== ==================
+preset robot                        layout                                     dt    task
+====== ============================ ========================================== ===== ==================
+``p1`` ``p1_robot()``: 25 cm disc   ``p1_layout()``: 7 sonar cones, IR beacon  0.1 s ``MazeEscapeTask``
+``p4`` ``p4_robot()``: Pioneer 3-DX ``p4_layout()``: 177-beam laser, 16 sonars 0.3 s ``WallFollowTask``
+====== ============================ ========================================== ===== ==================
 
 ``WheeledSim(preset="p4")`` (and the env adapters) start from a preset; their ``robot=``,
 ``layout=`` and ``dt=`` (and the envs' ``task=``) arguments replace its parts. Built-in maps
-are chosen separately (:func:`~fuzzyrl.envs.wheeled.maps.builtin_maps`). Trainer YAML files in
-``configs/`` are a different thing ("config presets"): they choose a trainer's settings, which in
-turn name a robot preset here.
+are chosen separately (:func:`~fuzzyrl.envs.wheeled.maps.builtin_maps`). The YAML files in
+``configs/`` are trainer configs (``fuzzyrl train``), not these presets; each trainer picks its
+preset (``trainers/online_fcs.py``: ``p1``, ``trainers/ensemble_tbf.py``: ``p4``).
 """
 
 from __future__ import annotations
