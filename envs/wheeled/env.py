@@ -55,26 +55,25 @@ from torchrl.envs import EnvBase
 from .maps import Map
 from .robot import RobotConfig, SensorLayout
 from .sim import WheeledSim
-from .spaces import Key, action_key, observation_keys, observe
+from .spaces import ObservationKey, action_key, observation_keys, observe
 from .tasks import Task
 
 __all__ = ["WheeledEnv"]
 
 
-def _spec(key: Key, n: int, device) -> Bounded | Unbounded | Categorical:
-    """The TorchRL spec ``[n, *key.shape]`` of a table row: ``Categorical(2)`` for bool,
-    ``Bounded`` where every bound is finite, else ``Unbounded``."""
-    shape = (n, *key.shape)
-    dtype = getattr(torch, key.dtype)
-    if key.dtype == "bool":
-        return Categorical(2, shape=shape, dtype=dtype, device=device)
-    if not key.bounded:
-        return Unbounded(shape=shape, dtype=dtype, device=device)
+def _spec(row: ObservationKey, n: int, device) -> Bounded | Unbounded | Categorical:
+    """The TorchRL spec ``[n, *row.shape]`` of a table row: ``Categorical(2)`` for bool,
+    ``Bounded`` for hard bounds, ``Unbounded`` for an envelope (see :mod:`.spaces`)."""
+    shape = (n, *row.shape)
+    if row.dtype == torch.bool:
+        return Categorical(2, shape=shape, dtype=row.dtype, device=device)
+    if not row.hard:
+        return Unbounded(shape=shape, dtype=row.dtype, device=device)
     low, high = (
-        torch.tensor(b, dtype=dtype, device=device).reshape(key.shape).expand(shape).clone()
-        for b in (key.low, key.high)
+        torch.tensor(b, dtype=row.dtype, device=device).reshape(row.shape).expand(shape).clone()
+        for b in (row.low, row.high)
     )
-    return Bounded(low=low, high=high, shape=shape, dtype=dtype, device=device)
+    return Bounded(low=low, high=high, shape=shape, dtype=row.dtype, device=device)
 
 
 class WheeledEnv(EnvBase):
@@ -128,7 +127,7 @@ class WheeledEnv(EnvBase):
         dev = self.device
         self._keys = observation_keys(self.sim.model.layout)
         self.observation_spec = Composite(
-            {k.name: _spec(k, N, dev) for k in self._keys}, shape=(N,), device=dev
+            {k.key: _spec(k, N, dev) for k in self._keys}, shape=(N,), device=dev
         )
         self.action_spec = _spec(action_key(self.sim.model.robot), N, dev)
         self.reward_spec = Unbounded(shape=(N, 1), dtype=torch.float32, device=dev)

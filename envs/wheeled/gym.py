@@ -32,20 +32,20 @@ from gymnasium.vector.utils import batch_space
 from .maps import Map
 from .robot import RobotConfig, SensorLayout
 from .sim import WheeledSim
-from .spaces import Key, action_key, observation_keys, observe
+from .spaces import ObservationKey, action_key, observation_keys, observe
 from .tasks import Task
 
 __all__ = ["WheeledVectorEnv", "WheeledGymEnv"]
 
 
-def _space(key: Key) -> spaces.Box:
+def _space(row: ObservationKey) -> spaces.Box:
     """The Gymnasium ``Box`` of a table row: its shape, dtype and bounds."""
-    dtype = np.dtype(key.dtype)
-    low, high = (np.asarray(b, dtype=dtype).reshape(key.shape) for b in (key.low, key.high))
-    return spaces.Box(low, high, shape=key.shape, dtype=dtype)
+    dtype = torch.empty(0, dtype=row.dtype).numpy().dtype
+    low, high = (np.asarray(b, dtype=dtype).reshape(row.shape) for b in (row.low, row.high))
+    return spaces.Box(low, high, shape=row.shape, dtype=dtype)
 
 
-def _observation(keys: list[Key], sim: WheeledSim) -> dict[str, np.ndarray]:
+def _observation(keys: list[ObservationKey], sim: WheeledSim) -> dict[str, np.ndarray]:
     return {name: v.cpu().numpy() for name, v in observe(keys, sim.state).items()}
 
 
@@ -91,7 +91,7 @@ class WheeledVectorEnv(VectorEnv):
         self.jitter = jitter
         self.num_envs = int(num_envs)
         self._keys = observation_keys(self.sim.model.layout)
-        self.single_observation_space = spaces.Dict({k.name: _space(k) for k in self._keys})
+        self.single_observation_space = spaces.Dict({k.key: _space(k) for k in self._keys})
         self.single_action_space = _space(action_key(self.sim.model.robot))
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)

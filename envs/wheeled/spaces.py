@@ -1,8 +1,8 @@
 """Observation and action keys of the wheeled envs: one table that both adapters render.
 
-:func:`observation_keys` lists what a robot with a given sensor layout observes, as :class:`Key`
-rows (name, shape, dtype, bounds, unit, meaning, and the State field it is read from);
-:func:`action_key` describes the wheel-speed action. The TorchRL adapter
+:func:`observation_keys` lists what a robot with a given sensor layout observes, as
+:class:`ObservationKey` rows (key, shape, dtype, bounds, unit, meaning, and the State field it
+is read from); :func:`action_key` describes the wheel-speed action. The TorchRL adapter
 (:class:`~fuzzyrl.envs.wheeled.env.WheeledEnv`) renders each row as a spec, the Gymnasium
 adapters (:mod:`~fuzzyrl.envs.wheeled.gym`) as a space, and both read the values with
 :func:`observe`, so the two cannot drift. Shapes are per robot; the adapters add the batch
@@ -21,18 +21,19 @@ key          shape   dtype   bounds                       unit    meaning
                                                                   visibility of the goal (layouts
                                                                   with the IR beacon)
 ``bumper``   [1]     bool    {False, True}                        the last step ended in a contact
-``pose``     [3]     float32 [-1e6, 1e6]                  m, rad  x, y, heading (for plots and
+``pose``     [3]     float32 [-1e6, 1e6] (envelope)       m, rad  x, y, heading (for plots and
                                                                   privileged baselines)
-``odometry`` [1]     float32 [0, 1e9]                     m       path length this episode
+``odometry`` [1]     float32 [0, 1e9] (envelope)          m       path length this episode
 action       [2]     float32 [-max, max] (robot's         m/s     left and right wheel speed;
                              ``max_wheel_speed``)                 negative drives backwards
 ============ ======= ======= ============================ ======= ==================================
 
-Range bounds are each sensor's ``max_range``; the bounds of distances, positions and path
-lengths are nominal (finite, since Gymnasium's checker warns on infinite boxes; no built-in map
-comes near them). Rendering: TorchRL gets ``Categorical(2)`` for bool, ``Bounded`` where every
-bound is finite and ``Unbounded`` otherwise; Gymnasium gets a ``Box`` with the same shape,
-dtype and bounds.
+Bounds are hard where the simulator guarantees them (ranges within each sensor's
+``max_range``, bearing, visibility, wheel speeds; the beacon's 1e6 m too, far beyond any map) and
+a nominal envelope for ``pose`` and ``odometry``, which have no limit of their own. Rendering,
+as in the legged envs' table: TorchRL gets ``Categorical(2)`` for bool, ``Bounded`` for hard
+bounds and ``Unbounded`` for an envelope; Gymnasium gets a ``Box`` with every bound (its
+checker warns on infinite ones) and the same dtype.
 """
 
 from __future__ import annotations
@@ -45,24 +46,24 @@ import torch
 from .model import State
 from .robot import RobotConfig, SensorLayout
 
-__all__ = ["Key", "observation_keys", "action_key", "observe"]
+__all__ = ["ObservationKey", "observation_keys", "action_key", "observe"]
 
 _FAR = 1.0e6
-"""Nominal bound of positions (m): finite because Gymnasium's checker warns on infinite boxes."""
+"""Envelope of positions (m) and angles (rad) in ``pose`` (Gymnasium wants finite bounds)."""
 _LONG = 1.0e9
-"""Nominal bound of path lengths (m)."""
+"""Envelope of path lengths (m)."""
 
 
 @dataclass(frozen=True)
-class Key:
+class ObservationKey:
     """One row of the table: an observation (or the action) of one robot."""
 
-    name: str
-    """key in the TensorDict / Gymnasium ``Dict``"""
+    key: str
+    """the observation's name (TensorDict key / Gymnasium ``Dict`` key)"""
     shape: tuple[int, ...]
     """shape per robot (the adapters prepend N)"""
-    dtype: str
-    """``"float32"`` or ``"bool"`` (``torch`` and ``numpy`` spell both the same)"""
+    dtype: torch.dtype
+    """``torch.float32`` or ``torch.bool`` (the Gymnasium adapter uses the same NumPy dtype)"""
     low: tuple[float, ...]
     """lower bound of each element (``-inf``: none)"""
     high: tuple[float, ...]
@@ -75,35 +76,32 @@ class Key:
     """the :class:`~fuzzyrl.envs.wheeled.model.State` attribute it is read from ("" for the action)"""
     columns: tuple[int, int] | None = None
     """``(start, stop)`` columns of that attribute (sensor groups of ``ranges``), or None"""
+    hard: bool = True
+    """the bounds are guaranteed (False: a nominal envelope, see the module docstring)"""
 
     def __post_init__(self):
         n = math.prod(self.shape)
         if len(self.low) != n or len(self.high) != n:
             raise ValueError(
-                f"{self.name}: expected {n} bounds, got {len(self.low)}/{len(self.high)}"
+                f"{self.key}: expected {n} bounds, got {len(self.low)}/{len(self.high)}"
             )
-
-    @property
-    def bounded(self) -> bool:
-        """Whether every bound is finite."""
-        return all(math.isfinite(v) for v in self.low + self.high)
 
 
 def _names(names: list[str]) -> str:
     return ", ".join(names) if len(names) <= 8 else f"{names[0]} .. {names[-1]}"
 
 
-def observation_keys(layout: SensorLayout) -> list[Key]:
+def observation_keys(layout: SensorLayout) -> list[ObservationKey]:
     """The observation keys of a robot with ``layout``, in order: one per sensor group, then
     ``beacon`` (if the layout has it), ``bumper``, ``pose`` and ``odometry``."""
     keys = []
     for group, sl in layout.groups().items():
         sensors = layout.sensors[sl]
         keys.append(
-            Key(
-                name=group,
+            ObservationKey(
+                key=group,
                 shape=(len(sensors),),
-                dtype="float32",
+                dtype=torch.float32,
                 low=(0.0,) * len(sensors),
                 high=tuple(float(s.max_range) for s in sensors),
                 unit="m",
@@ -114,10 +112,10 @@ def observation_keys(layout: SensorLayout) -> list[Key]:
         )
     if layout.beacon is not None:
         keys.append(
-            Key(
-                name="beacon",
+            ObservationKey(
+                key="beacon",
                 shape=(3,),
-                dtype="float32",
+                dtype=torch.float32,
                 low=(-math.pi, 0.0, 0.0),
                 high=(math.pi, 1.0e6, 1.0),
                 unit="rad, m",
@@ -126,47 +124,50 @@ def observation_keys(layout: SensorLayout) -> list[Key]:
             )
         )
     keys += [
-        Key(
-            name="bumper",
+        ObservationKey(
+            key="bumper",
             shape=(1,),
-            dtype="bool",
+            dtype=torch.bool,
             low=(0.0,),
             high=(1.0,),
             unit="",
             meaning="the last step ended in a contact",
             field="bumper",
         ),
-        Key(
-            name="pose",
+        ObservationKey(
+            key="pose",
             shape=(3,),
-            dtype="float32",
+            dtype=torch.float32,
             low=(-_FAR,) * 3,
             high=(_FAR,) * 3,
             unit="m, rad",
             meaning="x, y, heading in [-pi, pi)",
             field="pose",
+            hard=False,
         ),
-        Key(
-            name="odometry",
+        ObservationKey(
+            key="odometry",
             shape=(1,),
-            dtype="float32",
+            dtype=torch.float32,
             low=(0.0,),
             high=(_LONG,),
             unit="m",
             meaning="path length this episode (forward or backward)",
             field="odometry",
+            hard=False,
         ),
     ]
     return keys
 
 
-def action_key(robot: RobotConfig) -> Key:
-    """The action: left and right wheel speed (m/s), within the robot's ``max_wheel_speed``."""
+def action_key(robot: RobotConfig) -> ObservationKey:
+    """The action, as a row of the same kind: left and right wheel speed (m/s), within the
+    robot's ``max_wheel_speed``."""
     v = float(robot.max_wheel_speed)
-    return Key(
-        name="action",
+    return ObservationKey(
+        key="action",
         shape=(2,),
-        dtype="float32",
+        dtype=torch.float32,
         low=(-v, -v),
         high=(v, v),
         unit="m/s",
@@ -174,7 +175,7 @@ def action_key(robot: RobotConfig) -> Key:
     )
 
 
-def observe(keys: list[Key], state: State) -> dict[str, torch.Tensor]:
+def observe(keys: list[ObservationKey], state: State) -> dict[str, torch.Tensor]:
     """``{key: [N, *shape] tensor}``: copies of the state's values for ``keys``."""
     out = {}
     for k in keys:
@@ -183,5 +184,5 @@ def observe(keys: list[Key], state: State) -> dict[str, torch.Tensor]:
             value = value[:, k.columns[0] : k.columns[1]]
         elif value.ndim == 1:
             value = value[:, None]
-        out[k.name] = value.clone()
+        out[k.key] = value.clone()
     return out
