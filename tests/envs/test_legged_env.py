@@ -41,7 +41,10 @@ def test_check_env_specs(level, monitor):
     assert td["next", "feature_state"].shape == (4, 7)
     assert ("next", "monitor") in td.keys(True) if monitor else ("next", "monitor") not in td.keys(True)
     steps = td["next", "steps"]
-    assert bool((steps == 1).all()) if level == "primitive" else bool((steps >= 0).all())
+    if level == "primitive":
+        assert bool((steps == 1).all())
+    else:  # a behaviour lasts from one primitive step up to its limit
+        assert bool((steps >= 1).all()) and bool((steps <= env.sim.config.behaviour_max_steps).all())
 
 
 def test_partial_reset_only_touches_the_masked_fields():
