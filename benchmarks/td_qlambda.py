@@ -12,7 +12,9 @@ Rows (updates/s = learner transitions applied per second, by wall time and by pr
 time; the box is shared, and CPU time leaves out the time spent waiting for a core):
 
 * ``fuzzyrl`` -- :func:`fuzzyrl.td.q_lambda_update` in place on ``[P, S, A]`` tensors, float32
-  and float64, with input validation off (``check=False``, the hot-loop setting) and on;
+  and float64, with input validation off (``check=False``, the hot-loop setting) and on; the
+  ``native`` rows go through the fused C kernel (:mod:`fuzzyrl.td_native`, the CPU default when
+  it compiles; bit-identical to torch), the ``torch`` rows force ``native=False``;
 * ``numpy loop`` -- the textbook update per learner, each learner its own ``[S, A]`` float64
   arrays, a Python loop over learners (what one writes without batching);
 * ``mushroom-rl`` -- one ``mushroom_rl.algorithms.value.QLambda(trace="replacing")`` agent per
@@ -41,6 +43,7 @@ import numpy as np
 import torch
 
 from fuzzyrl.td import q_lambda_update
+from fuzzyrl.td_native import native_available
 
 ALPHA, GAMMA, LAM = 0.1, 0.9, 0.9
 
@@ -77,7 +80,7 @@ def make_stream(P: int, S: int, A: int, T: int, seed: int = 0) -> dict[str, np.n
 class FuzzyrlRunner:
     """fuzzyrl on the stream, resumable: ``run(n)`` times the next ``n`` steps."""
 
-    def __init__(self, stream, P, S, A, dtype, check, device="cpu"):
+    def __init__(self, stream, P, S, A, dtype, check, device="cpu", native=None):
         d = {k: torch.as_tensor(v, device=device) for k, v in stream.items()}
         d["r"] = d["r"].to(dtype)
         self.cols = [
@@ -85,13 +88,13 @@ class FuzzyrlRunner:
         ]
         self.q = torch.zeros(P, S, A, dtype=dtype, device=device)
         self.e = torch.zeros_like(self.q)
-        self.check, self.device, self.t = check, device, 0
+        self.check, self.device, self.t, self.native = check, device, 0, native
 
     def run(self, n: int) -> tuple[float, float]:
-        q, e, check, cols = self.q, self.e, self.check, self.cols
+        q, e, check, cols, native = self.q, self.e, self.check, self.cols, self.native
         t0, c0 = time.perf_counter(), time.process_time()
         for t in range(self.t, self.t + n):
-            q_lambda_update(q, e, *cols[t], ALPHA, GAMMA, LAM, inplace=True, check=check)
+            q_lambda_update(q, e, *cols[t], ALPHA, GAMMA, LAM, inplace=True, check=check, native=native)
         if self.device != "cpu":
             torch.cuda.synchronize()
         self.t += n
@@ -213,14 +216,17 @@ def main(argv=None) -> dict:
     P, S, A = args.learners, args.states, args.actions
     stream = make_stream(P, S, A, args.rounds * max(args.steps, args.peer_steps) + 20)
 
-    runners = {
-        "fuzzyrl float32": (FuzzyrlRunner(stream, P, S, A, torch.float32, False, args.device), 1),
-        "fuzzyrl float64": (FuzzyrlRunner(stream, P, S, A, torch.float64, False, args.device), 1),
-        "fuzzyrl float32, check=True": (
-            FuzzyrlRunner(stream, P, S, A, torch.float32, True, args.device), 1,
-        ),
-        "numpy loop (float64)": (NumpyRunner(stream, P, S, A), 0),
-    }  # fmt: skip
+    native = args.device == "cpu" and native_available()
+    runners = {}
+    for dt, tag in ((torch.float32, "float32"), (torch.float64, "float64")):
+        if native:
+            runners[f"fuzzyrl {tag} native"] = (
+                FuzzyrlRunner(stream, P, S, A, dt, False, args.device, native=True), 1)
+        runners[f"fuzzyrl {tag} torch"] = (
+            FuzzyrlRunner(stream, P, S, A, dt, False, args.device, native=False), 1)
+    runners["fuzzyrl float32, check=True"] = (
+        FuzzyrlRunner(stream, P, S, A, torch.float32, True, args.device), 1)
+    runners["numpy loop (float64)"] = (NumpyRunner(stream, P, S, A), 0)  # fmt: skip
     mr = import_mushroom()
     skipped = mr if isinstance(mr, str) else None
     if skipped is None:
@@ -256,10 +262,15 @@ def main(argv=None) -> dict:
                 }
         rows.append(row)
     # correctness: fuzzyrl float64 over the peers' steps == their tables
-    check_run = FuzzyrlRunner(stream, P, S, A, torch.float64, False)
+    check_run = FuzzyrlRunner(stream, P, S, A, torch.float64, False, native=False)
     check_run.run(args.rounds * args.peer_steps)
     ref = check_run.q.cpu().numpy()
     diffs = {n: float(np.abs(runners[n][0].table() - ref).max()) for n in peers}
+    same = {}  # the fused kernel and torch after the same stream and steps: identical tables
+    if native:
+        for tag in ("float32", "float64"):
+            a, b = runners[f"fuzzyrl {tag} native"][0], runners[f"fuzzyrl {tag} torch"][0]
+            same[tag] = bool(torch.equal(a.q, b.q) and torch.equal(a.e, b.e))
     result = dict(
         benchmark="td_qlambda",
         machine=_cpu_name(),
@@ -275,6 +286,8 @@ def main(argv=None) -> dict:
         rows=rows,
         max_abs_q_difference_vs_fuzzyrl_float64=diffs,
         mushroom_skipped=skipped,
+        native=native,
+        native_equals_torch=same,
     )
     if args.json:
         print(json.dumps(result))
@@ -302,6 +315,8 @@ def main(argv=None) -> dict:
     for k, v in diffs.items():
         n = args.rounds * args.peer_steps
         print(f"max |Q({k}) - Q(fuzzyrl float64)| after {n} steps: {v:.1e}")
+    for k, v in same.items():
+        print(f"fuzzyrl {k}: native tables == torch tables after {runners[f'fuzzyrl {k} torch'][0].t} steps: {v}")
     return result
 
 

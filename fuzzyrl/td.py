@@ -282,6 +282,26 @@ def q_learning_update(
     return out
 
 
+_NATIVE_OK: list[bool] = []  # [available], filled on first use
+
+
+def _use_native(q: Tensor, s: Tensor, native: bool | None) -> bool:
+    """Whether this call goes to the fused C kernel (see ``native`` in :func:`q_lambda_update`)."""
+    fits = q.device.type == "cpu" and s.device.type == "cpu" and q.dtype in (torch.float32, torch.float64)
+    if not _NATIVE_OK:
+        from .td_native import native_available
+
+        _NATIVE_OK.append(native_available())
+    if native:
+        if not fits:
+            raise ValueError(f"native=True needs float32/float64 CPU tables, got {q.dtype} on {q.device}")
+        if not _NATIVE_OK[0]:
+            from .td_native import _NATIVE
+
+            raise RuntimeError(f"native=True but the fused Q(lambda) kernel is unavailable: {_NATIVE['error']}")
+    return fits and _NATIVE_OK[0]
+
+
 def q_lambda_update(
     q: Tensor,
     e: Tensor,
@@ -300,6 +320,7 @@ def q_lambda_update(
     mask: Tensor | None = None,
     inplace: bool = False,
     check: bool = True,
+    native: bool | None = None,
 ) -> tuple[Tensor, Tensor]:
     """On-line (SMDP) Q(lambda) with replacing traces for P learners. Returns ``(q, e)``.
 
@@ -319,6 +340,9 @@ def q_lambda_update(
             cleared. None = no truncation.
         inplace: update ``q`` and ``e`` (contiguous) in place.
         check: validate as :func:`q_learning_update` does, plus e, lam, greedy_taken, truncated.
+        native: None (default): on CPU with float32/float64 tables use the fused C kernel of
+            :mod:`fuzzyrl.td_native` when it compiled (bit-identical to torch, ~8x faster at
+            P = 1024), else torch; False: always torch; True: the kernel (error if unavailable).
     """
     if check:
         _check_transition(q, s, a, r, s_next, done, alpha, gamma, k, mask)
@@ -333,6 +357,14 @@ def q_lambda_update(
             _check_vec("truncated", truncated, [P], "bool")
     P = q.shape[0]
     out_q, out_e = _out(q, inplace, "q"), _out(e, inplace, "e")
+    if native is not False and _use_native(out_q, s, native):
+        from .td_native import q_lambda_native_
+
+        gk = _gamma_k(gamma, k, q)
+        decay = gk * _vec(lam, q)  # float or [P]; the kernel zeroes it where done / truncated
+        q_lambda_native_(out_q, out_e, s, a, r, s_next, done, _vec(alpha, q), gk, decay,
+                         greedy_taken, truncated, mask)  # fmt: skip
+        return out_q, out_e
     idx, row_next = _index(out_q, s, a, s_next)
     step = _td(out_q, idx, r, row_next, done, gamma, k).mul_(_vec(alpha, q))
     # trace decay after the update: gamma^k lam, 0 at the end of an episode

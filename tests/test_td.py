@@ -505,3 +505,94 @@ def test_import_is_torch_only():
         "assert not bad, bad"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+# --------------------------------------------------------------------------- native kernel
+
+needs_native = pytest.mark.skipif(
+    not __import__("fuzzyrl.td_native", fromlist=["x"]).native_available(),
+    reason="no C compiler: the fused Q(lambda) kernel is unavailable (torch path still tested)",
+)
+
+
+@needs_native
+@pytest.mark.parametrize("dtype", [torch.float32, F64])
+@pytest.mark.parametrize(
+    "k_tensor, masked, watkins, truncated, per_learner",
+    [(0, 0, 0, 0, 0), (1, 0, 0, 0, 0), (0, 1, 0, 0, 0), (0, 0, 1, 0, 0), (0, 0, 0, 1, 0),
+     (0, 0, 0, 0, 1), (1, 1, 1, 1, 1)],
+)  # fmt: skip
+def test_native_bit_identical_to_torch(dtype, k_tensor, masked, watkins, truncated, per_learner):
+    # 25 decisions of 37 learners from random tables, every option of q_lambda_update: the fused
+    # C kernel and the torch code must agree bit for bit (same order of operations, no FMA)
+    g = torch.Generator().manual_seed(7)
+    P, S, A = 37, 16, 5
+    q = torch.randn(P, S, A, generator=g, dtype=dtype)
+    e = torch.rand(P, S, A, generator=g, dtype=dtype)
+    qt, et = q.clone(), e.clone()
+    for _ in range(25):
+        s, a, s1 = (torch.randint(0, n, (P,), generator=g) for n in (S, A, S))
+        r = torch.randn(P, generator=g, dtype=dtype)
+        done = torch.rand(P, generator=g) < 0.1
+        k = torch.randint(1, 6, (P,), generator=g) if k_tensor else 3
+        kw = {}
+        if masked:
+            kw["mask"] = torch.rand(P, generator=g) < 0.7
+        if truncated:
+            kw["truncated"] = torch.rand(P, generator=g) < 0.1
+        greedy = (torch.rand(P, generator=g) < 0.8) if watkins else None
+        hp = [torch.rand(P, generator=g) * 0.5 + 0.01, torch.rand(P, generator=g),
+              torch.rand(P, generator=g)] if per_learner else [0.1, 0.9, 0.9]  # fmt: skip
+        q_lambda_update(q, e, s, a, r, s1, done, *hp, k, greedy, inplace=True, native=True, **kw)
+        q_lambda_update(qt, et, s, a, r, s1, done, *hp, k, greedy, inplace=True, native=False, **kw)
+    assert torch.equal(q, qt) and torch.equal(e, et)
+    assert q.abs().sum() > 0 and not torch.equal(q, torch.zeros_like(q))
+
+
+@needs_native
+def test_native_is_the_cpu_default_and_nan_propagates():
+    # the chain of the hand-computed tests goes through the kernel by default (TabularQ too),
+    # and a NaN in the next state's row propagates as torch.amax does
+    learner = TabularQ(1, 3, 2, alpha=ALPHA, gamma=GAMMA, lam=LAM, dtype=F64)
+    for _ in range(2):
+        for s, a, r, s1, done in CHAIN:
+            learner.update(_t(s), _t(a), _t(r, dtype=F64), _t(s1), _t(done, dtype=torch.bool))
+    q = torch.zeros(1, 3, 2, dtype=F64)
+    e = torch.zeros_like(q)
+    for _ in range(2):
+        for step in CHAIN:
+            q, e = _chain_step(q, e, step, LAM)
+    assert torch.equal(learner.q, q)
+    qn = torch.tensor([[[0.0, 0.0], [float("nan"), 1.0]]])
+    outs = [q_lambda_update(qn, torch.zeros_like(qn), _t(0), _t(0), _t(0.0, dtype=torch.float32),
+                            _t(1), _t(False, dtype=torch.bool), 0.5, 0.9, 0.8, native=native)
+            for native in (True, False)]  # fmt: skip
+    assert torch.isnan(outs[0][0]).all()  # 0 x NaN: every entry of the table is NaN in both
+    for a, b in zip(*outs):
+        torch.testing.assert_close(a, b, rtol=0, atol=0, equal_nan=True)
+
+
+def test_native_disabled_falls_back_and_bad_requests():
+    code = (
+        "import torch; from fuzzyrl.td import q_lambda_update; import fuzzyrl.td_native as n\n"
+        "assert not n.native_available(), n._NATIVE\n"
+        "q = torch.zeros(2, 3, 2); o = torch.tensor([0, 1])\n"
+        "q1, _ = q_lambda_update(q, q.clone(), o, o, torch.ones(2), o, o > 5, 0.5, 0.9, 0.8)\n"
+        "assert float(q1.sum()) == 1.0\n"
+        "try:\n"
+        "    q_lambda_update(q, q.clone(), o, o, torch.ones(2), o, o > 5, 0.5, 0.9, 0.8, native=True)\n"
+        "except RuntimeError as err:\n"
+        "    assert 'FUZZYRL_TD_NATIVE=0' in str(err)\n"
+        "else:\n"
+        "    raise SystemExit('native=True did not fail')\n"
+    )
+    import os
+
+    subprocess.run([sys.executable, "-c", code], check=True, env={**os.environ, "FUZZYRL_TD_NATIVE": "0"})
+    q = torch.zeros(2, 3, 2, dtype=torch.float16)
+    o = torch.tensor([0, 1])
+    with pytest.raises(ValueError, match="native=True needs float32/float64 CPU tables"):
+        q_lambda_update(q, q.clone(), o, o, torch.ones(2, dtype=torch.float16), o, o > 5, 0.5, 0.9, 0.8,
+                        native=True)  # fmt: skip
+    out, _ = q_lambda_update(q, q.clone(), o, o, torch.ones(2, dtype=torch.float16), o, o > 5, 0.5, 0.9, 0.8)
+    assert float(out.sum()) == 1.0  # float16 tables take the torch path
