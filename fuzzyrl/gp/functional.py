@@ -46,7 +46,9 @@ If an old point ``j`` loses, the update is "remove ``j``, then insert ``x`` into
 ``j``", which leaves the same point set and hence the same inverse; with
 ``q' = q - a q_j / a_j`` (``q`` after the removal) and ``u = q' - e_j`` both steps fold into one
 symmetric rank-2 update ``Q += -a a^T / a_j + gamma' u u^T`` (and a rank-2 update of ``alpha``),
-one batched ``baddbmm``. Below capacity the removal coefficient is zero and the new point goes to
+one batched ``baddbmm`` (``gamma' = 1 / (1 / gamma + q_j^2 / a_j)``). The new point's row and
+column are what that update leaves (``-gamma' q'`` and ``gamma'`` on the diagonal, eq 7-9) up to
+rounding, so they are not written separately. Below capacity the removal coefficient is zero and the new point goes to
 slot ``count``. Stored points occupy slots ``0 .. count - 1``; rows and columns of ``Q`` and
 entries of ``alpha`` for unused slots are zero, which is what lets unused slots drop out of
 every sum without a mask. Rounding drifts ``Q`` away from ``C^-1`` over many updates;
@@ -69,6 +71,7 @@ every sum without a mask. Rounding drifts ``Q`` away from ``C^-1`` over many upd
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -251,6 +254,41 @@ def _rows(t: Tensor, index: Tensor) -> Tensor:
     return t[torch.arange(t.shape[0], device=t.device), index]
 
 
+@functools.cache
+def _gemm_rank2_is_fast(dtype: torch.dtype, device_type: str) -> bool:
+    # Measured at S = 900 (one model / 64 models): a float32 baddbmm with inner dimension 2
+    # runs at memory speed with MKL on Intel (0.16 / 18 ms against 0.31 / 40 ms for two
+    # addcmul_), but MKL's sgemm on AMD does not (2.0 / 220 ms against 0.32 / 126 ms);
+    # float64 and CUDA are fine everywhere.
+    if device_type != "cpu" or dtype != torch.float32:
+        return True
+    try:
+        with open("/proc/cpuinfo") as fh:
+            amd = "AuthenticAMD" in fh.read(4096)
+    except OSError:
+        amd = False
+    return not (amd and "BLAS_INFO=mkl" in torch.__config__.show())
+
+
+@functools.lru_cache(maxsize=64)
+def _arange(n: int, device: torch.device) -> Tensor:
+    return torch.arange(n, device=device)
+
+
+def _rank2_update(c_inv: Tensor, a: Tensor, ca: Tensor, u: Tensor, cu: Tensor) -> None:
+    """In place ``c_inv += ca a a^T + cu u u^T`` (``c_inv [P, S, S]``, ``a, u [P, S]``,
+    ``ca, cu [P]``). This pass over ``c_inv`` is most of an insert's cost: one ``baddbmm``
+    (one pass over memory) where the BLAS does it at memory speed, else two ``addcmul_``.
+    """
+    if _gemm_rank2_is_fast(c_inv.dtype, c_inv.device.type):
+        uu = torch.stack([a, u], dim=-1)  # [P, S, 2]
+        w = torch.stack([ca, cu], dim=-1).unsqueeze(-2)  # [P, 1, 2]
+        c_inv.baddbmm_(uu * w, uu.transpose(-1, -2))
+    else:
+        c_inv.addcmul_((ca.unsqueeze(-1) * a).unsqueeze(-1), a.unsqueeze(-2))
+        c_inv.addcmul_((cu.unsqueeze(-1) * u).unsqueeze(-1), u.unsqueeze(-2))
+
+
 def sogp_insert(state: SOGPState, x: Tensor, y: Tensor, lengthscale: Tensor, noise: Tensor, *,
                 mask: Tensor | None = None, novelty_threshold: float = 0.0,
                 inplace: bool = False) -> tuple[SOGPState, SOGPInsertInfo]:
@@ -280,8 +318,7 @@ def sogp_insert(state: SOGPState, x: Tensor, y: Tensor, lengthscale: Tensor, noi
         count = count.clone()
     n_models, cap, _ = basis.shape
     dtype = c_inv.dtype
-    ar = torch.arange(n_models, device=c_inv.device)
-    slots = torch.arange(cap, device=c_inv.device)
+    ar, slots = _arange(n_models, c_inv.device), _arange(cap, c_inv.device)
     k = rbf(x.unsqueeze(-2), basis, lengthscale).squeeze(-2)  # [P, S]
     q = torch.bmm(k.unsqueeze(-2), c_inv).squeeze(-2)  # [P, S] = Q k (Q symmetric); 0 if unused
     pred = torch.bmm(k.unsqueeze(-2), alpha).squeeze(-2)  # [P, O]
@@ -316,19 +353,17 @@ def sogp_insert(state: SOGPState, x: Tensor, y: Tensor, lengthscale: Tensor, noi
     r = y - pred2  # [P, O]
     g = gamma.unsqueeze(-1)
 
-    uu = torch.stack([a, q2 - hot.to(dtype)], dim=-1)  # [P, S, 2]: a and u = q' - e_slot
-    w = torch.stack([c1, gamma], dim=-1)  # [P, 2]
-    c_inv.baddbmm_(uu * w.unsqueeze(-2), uu.transpose(-1, -2))
-    alpha.baddbmm_(uu, torch.stack([c1.unsqueeze(-1) * alpha_j, -g * r], -2))
+    u = q2 - hot.to(dtype)  # [P, S]  u = q' - e_slot
+    _rank2_update(c_inv, a, c1, u, gamma)  # Q += c1 a a^T + gamma u u^T
+    alpha.addcmul_(a.unsqueeze(-1), (c1.unsqueeze(-1) * alpha_j).unsqueeze(-2))
+    alpha.addcmul_(u.unsqueeze(-1), (-g * r).unsqueeze(-2))
 
-    # the new point's row and column, exactly (eq 7-9), over what rounding left there
-    d1 = do.unsqueeze(-1)
-    row = torch.where(d1, torch.where(hot, g, -g * q2), c_inv[ar, slot])
-    c_inv[ar, slot] = row
-    c_inv[ar, :, slot] = row
-    alpha[ar, slot] = torch.where(d1, g * r, alpha[ar, slot])
-    basis[ar, slot] = torch.where(d1, x.to(basis.dtype), basis[ar, slot])
-    targets[ar, slot] = torch.where(d1, y.to(targets.dtype), targets[ar, slot])
+    # the new point's row and column came out of the rank-2 update (to rounding); unused
+    # slots stay exactly zero, since q, u and the coefficients are zero there
+    put = (hot & do.unsqueeze(-1)).unsqueeze(-1)  # [P, S, 1]
+    torch.where(put, (g * r).unsqueeze(-2), alpha, out=alpha)
+    torch.where(put, x.to(basis.dtype).unsqueeze(-2), basis, out=basis)
+    torch.where(put, y.to(targets.dtype).unsqueeze(-2), targets, out=targets)
     count += (do & ~full).to(count.dtype)
     info = SOGPInsertInfo(inserted=do, removed=torch.where(replace, j, -1), slot=slot,
                           variance=var_new)

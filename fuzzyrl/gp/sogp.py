@@ -143,8 +143,6 @@ class SparseOnlineGP(GPHyperparameters):
         if tuple(t.shape) != want:
             raise ValueError(f"{name} must have shape {list(want)} ({what}), "
                              f"got {list(t.shape)}")
-        if t.is_floating_point() and not bool(torch.isfinite(t).all()):
-            raise ValueError(f"{name} must contain only finite values (no NaN or inf)")
         return t
 
     def _unflat(self, t: Tensor) -> Tensor:
@@ -173,6 +171,9 @@ class SparseOnlineGP(GPHyperparameters):
                 mask = self._check("mask", mask, (), "[*batch_shape], bool")
                 if mask.dtype != torch.bool:
                     raise ValueError(f"mask must be a bool tensor, got {mask.dtype}")
+            if not bool(torch.isfinite(x).all() & torch.isfinite(y).all()):  # one host sync
+                name = "x" if not bool(torch.isfinite(x).all()) else "y"
+                raise ValueError(f"{name} must contain only finite values (no NaN or inf)")
         p = self.num_models
         ls, s2 = self._flat()
         st, info = sogp_insert(
