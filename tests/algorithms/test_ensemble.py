@@ -169,7 +169,7 @@ def _params(**kw):
 def _drive(ens: TbfEnsemble, xs, rewards, run_ids):
     """Feed a synthetic stream (inputs [T, R_all, M], rewards [T, R_all]) to ``ens``'s runs."""
     out = []
-    mask = torch.ones(ens.R, dtype=torch.bool)
+    mask = torch.ones(ens.P, dtype=torch.bool)
     for t in range(xs.shape[0]):
         s = ens.observe(xs[t, run_ids], mask)
         a, seg = ens.act(s, mask)

@@ -1,6 +1,6 @@
 r"""P4's ensemble of Fuzzy ART learners voting for action intervals (Quintia et al.).
 
-``R`` independent ensembles (runs, seeds) of ``N`` learners each, in one batch. Learner ``l``
+``P`` independent ensembles (runs, seeds) of ``L`` learners each, in one batch. Learner ``l``
 of run ``r`` has its own Fuzzy ART network (its states ``s^l``, vigilance drawn per learner), its
 own random partition ``A^l`` of the action range into ``A`` intervals, a time-before-failure
 table ``Q^l [K, A]`` (:mod:`fuzzyrl.algorithms.tbf_ensemble.tbf`), a control policy ``pi^l [K]`` (an interval per
@@ -15,15 +15,15 @@ state) and a gate ``U^l [K]`` in [0, 1]. Per step:
    (:func:`update_gate_`) run, and after a mistake each policy is mutated to its greedy choice
    where ``U > 0`` (:func:`mutate_`) and the voting subset grows (:class:`ActiveSubset`).
 
-Dimension letters: ``R`` runs, ``N`` learners per run, ``K`` ART capacity, ``A`` intervals per
-learner, ``S = N (A - 1) + 1`` elementary segments of the action range (the pieces cut by every
-learner's interval edges: the vote is constant on each), ``H`` records per episode, ``M`` inputs.
+Dimension letters: ``P`` runs, ``L`` learners per run, ``K`` ART capacity, ``A`` intervals per
+learner, ``E = L (A - 1) + 1`` elementary segments of the action range (the pieces cut by every
+learner's interval edges: the vote is constant on each), ``H`` records per episode, ``I`` inputs.
 The executed action is the midpoint of the winning segment; ties are broken at random with
 probability proportional to the segment's width (uniform over the argmax set of eq 15).
 
 Choices where P4 is silent (values in :class:`TbfEnsembleParams`, each marked *(choice)*):
 
-* sizes: ``N = 100`` learners, an initial subset of 20 that grows by 5 after each mistake;
+* sizes: ``L = 100`` learners, an initial subset of 20 that grows by 5 after each mistake;
   learners outside the subset neither vote nor learn (P4: new learners "start learning from the
   moment they are incorporated"); ``A = 3`` intervals from uniform random cuts of
   ``[-0.8, 0.8]`` rad/s;
@@ -106,9 +106,9 @@ class TbfEnsembleParams:
     """Hyper-parameters of :class:`TbfEnsemble`. *(choice)* marks values P4 does not give."""
 
     learners: int = 100
-    """``N``, learners per ensemble *(choice)*"""
+    """``L``, learners per ensemble (P4 calls it N) *(choice)*"""
     subset: int = 20
-    """``M``, learners in the initial voting subset, ``M < N`` *(choice)*"""
+    """learners in the initial voting subset (P4's M < N) *(choice)*"""
     grow: int = 5
     """learners added to the subset after each mistake *(choice: P4 says "some")*"""
     intervals: int = 3
@@ -174,11 +174,11 @@ class TbfEnsembleParams:
 
 
 class TbfEnsemble(nn.Module):
-    """``R`` ensembles of ``N`` P4 learners (state as buffers; the maths in the functions above).
+    """``P`` ensembles of ``L`` P4 learners (state as buffers; the maths in the functions above).
 
     Args:
-        num_inputs: ``M``, scaled sensor inputs in [0, 1].
-        runs: ``R``.
+        num_inputs: ``I``, scaled sensor inputs in [0, 1].
+        runs: ``P``.
         params: :class:`TbfEnsembleParams`.
         period: ``T``, the control period [s] of the world the ensemble drives (P4: 0.3).
         seed: base seed; first_run: global index of run 0 (keys the random streams, so a run
@@ -194,39 +194,39 @@ class TbfEnsemble(nn.Module):
         super().__init__()
         p = self.params = params
         self.period = float(period)  # T [s], the world's control period (P4: 0.3)
-        R, N, K, A, H = runs, p.learners, p.capacity, p.intervals, p.episode_steps
-        self.R, self.N = R, N
+        P, L, K, A, H = runs, p.learners, p.capacity, p.intervals, p.episode_steps
+        self.P, self.L = P, L
         self.seed, self.first_run = int(seed), int(first_run)
-        run_ids = torch.arange(first_run, first_run + R, device=device)
-        learner_ids = (run_ids.unsqueeze(1) * N + torch.arange(N, device=device)).reshape(-1)
+        run_ids = torch.arange(first_run, first_run + P, device=device)
+        learner_ids = (run_ids.unsqueeze(1) * L + torch.arange(L, device=device)).reshape(-1)
         lrng = KeyedRNG(4 * self.seed + 1, learner_ids)
         rho = p.rho[0] + (p.rho[1] - p.rho[0]) * lrng.uniform()
-        self.art = FuzzyART(num_inputs, K, rho=rho.view(R, N), beta=p.art_beta, batch_shape=(R, N),
+        self.art = FuzzyART(num_inputs, K, rho=rho.view(P, L), beta=p.art_beta, batch_shape=(P, L),
                             on_full="winner", device=device)
-        self.register_buffer("edges", random_partitions(lrng.uniform((A - 1,)).view(R, N, A - 1), *p.action_range))
+        self.register_buffer("edges", random_partitions(lrng.uniform((A - 1,)).view(P, L, A - 1), *p.action_range))
         q0 = p.q_init[0] + (p.q_init[1] - p.q_init[0]) * lrng.uniform((K, A))
-        self.register_buffer("q", q0.view(R, N, K, A))
-        self.register_buffer("gate", torch.zeros(R, N, K, device=device))
+        self.register_buffer("q", q0.view(P, L, K, A))
+        self.register_buffer("gate", torch.zeros(P, L, K, device=device))
         self.register_buffer("policy", greedy_policy(self.q))  # eq 14
-        sub = ActiveSubset.random(KeyedRNG(4 * self.seed + 2, run_ids), N, p.subset)
+        sub = ActiveSubset.random(KeyedRNG(4 * self.seed + 2, run_ids), L, p.subset)
         self.register_buffer("rank", sub.rank)
         self.register_buffer("size", sub.size)
-        self.register_buffer("tie_counter", torch.zeros(R, dtype=torch.long, device=device))
-        self.register_buffer("ep_state", torch.full((R, N, H), -1, dtype=torch.long, device=device))
-        self.register_buffer("ep_action", torch.full((R, N, H), -1, dtype=torch.long, device=device))
-        self.register_buffer("ep_voted", torch.zeros(R, N, H, dtype=torch.bool, device=device))
-        self.register_buffer("ep_len", torch.zeros(R, dtype=torch.long, device=device))
-        self.register_buffer("pending", torch.zeros(R, dtype=torch.bool, device=device))  # one-step mode
-        self.register_buffer("mistakes", torch.zeros(R, dtype=torch.long, device=device))
-        self.register_buffer("mutations", torch.zeros(R, dtype=torch.long, device=device))
+        self.register_buffer("tie_counter", torch.zeros(P, dtype=torch.long, device=device))
+        self.register_buffer("ep_state", torch.full((P, L, H), -1, dtype=torch.long, device=device))
+        self.register_buffer("ep_action", torch.full((P, L, H), -1, dtype=torch.long, device=device))
+        self.register_buffer("ep_voted", torch.zeros(P, L, H, dtype=torch.bool, device=device))
+        self.register_buffer("ep_len", torch.zeros(P, dtype=torch.long, device=device))
+        self.register_buffer("pending", torch.zeros(P, dtype=torch.bool, device=device))  # one-step mode
+        self.register_buffer("mistakes", torch.zeros(P, dtype=torch.long, device=device))
+        self.register_buffer("mutations", torch.zeros(P, dtype=torch.long, device=device))
         self._run_ids = run_ids
         mids, widths = action_segments(self.edges)
         self.mids, self.widths = mids, widths
-        self.seg_interval = segment_intervals(self.edges, mids)  # [R, N, S] (derived, not saved)
-        self.register_buffer("prev_state", torch.full((R, N), -1, dtype=torch.long, device=device))
-        self.register_buffer("prev_action", torch.full((R, N), -1, dtype=torch.long, device=device))
+        self.seg_interval = segment_intervals(self.edges, mids)  # [P, L, E] (derived, not saved)
+        self.register_buffer("prev_state", torch.full((P, L), -1, dtype=torch.long, device=device))
+        self.register_buffer("prev_action", torch.full((P, L), -1, dtype=torch.long, device=device))
         self._frozen: tuple[Tensor, Tensor] | None = None
-        self._choice = torch.zeros(R, N, dtype=torch.long, device=device)
+        self._choice = torch.zeros(P, L, dtype=torch.long, device=device)
 
     # ---- views
     @property
@@ -235,7 +235,7 @@ class TbfEnsemble(nn.Module):
 
     @property
     def active(self) -> Tensor:
-        """``[R, N]`` bool: learners in the voting subset."""
+        """``[P, L]`` bool: learners in the voting subset."""
         return self.rank < self.size.unsqueeze(1)
 
     @property
@@ -249,16 +249,16 @@ class TbfEnsemble(nn.Module):
         scratch = w[:, :kmax].clone()
         used = torch.arange(kmax, device=w.device) < self.art.count.reshape(-1, 1)
         scratch[~used] = 1.0  # activation 0.5 for every input: never beats a real category in practice
-        # stored feature-major (the native kernel reads categories contiguously), viewed [P, K, 2M]
+        # stored feature-major (the native kernel reads categories contiguously), viewed [PL, K, 2I] (P·L networks flattened)
         scratch = scratch.transpose(1, 2).contiguous().transpose(1, 2)
         self._frozen = (scratch, torch.full((w.shape[0],), kmax, dtype=torch.long, device=w.device))
 
     # ---- one step
     @torch.no_grad()
     def observe(self, x: Tensor, mask: Tensor) -> Tensor:
-        """Classify ``x [R, M]`` (scaled, in [0, 1]) for the runs in ``mask [R]``.
+        """Classify ``x [P, I]`` (scaled, in [0, 1]) for the runs in ``mask [P]``.
 
-        Returns ``states [R, N]`` long, -1 for learners outside the subset or masked runs. In
+        Returns ``states [P, L]`` long, -1 for learners outside the subset or masked runs. In
         ``"one_step"`` mode the pending transition of each run is updated with these states.
         """
         act = self.active & mask.unsqueeze(1)
@@ -276,7 +276,7 @@ class TbfEnsemble(nn.Module):
 
     def _frozen_states(self, x: Tensor, act: Tensor) -> Tensor:
         w, full = self._frozen
-        coded = torch.cat([x, 1 - x], dim=-1)[:, None, :].expand(-1, self.N, -1).reshape(-1, 1, w.shape[-1])
+        coded = torch.cat([x, 1 - x], dim=-1)[:, None, :].expand(-1, self.L, -1).reshape(-1, 1, w.shape[-1])
         flat_act = act.reshape(-1)
         cat = fuzzy_art_learn_(w, full.clone(), coded, self.art.rho.reshape(-1), 0.0, on_full="winner",
                                active=flat_act, check=False).category[:, 0]
@@ -286,14 +286,14 @@ class TbfEnsemble(nn.Module):
             wf = self.art.weights.reshape(-1, *self.art.weights.shape[-2:])
             c, _ = fuzzy_art_predict(wf[idx], self.art.count.reshape(-1)[idx], coded[idx], self.art.rho.reshape(-1)[idx])
             cat[idx] = c[:, 0]
-        return cat.view(self.R, self.N)
+        return cat.view(self.P, self.L)
 
     @torch.no_grad()
     def act(self, states: Tensor, mask: Tensor) -> tuple[Tensor, Tensor]:
-        """Vote (eq 15). ``states [R, N]`` from :meth:`observe`; ``mask [R]`` runs deciding now.
+        """Vote (eq 15). ``states [P, L]`` from :meth:`observe`; ``mask [P]`` runs deciding now.
 
-        Returns ``action [R]`` (the winning segment's midpoint, in ``action_range`` units) and
-        ``seg [R]`` long (its index; feed it to :meth:`record`).
+        Returns ``action [P]`` (the winning segment's midpoint, in ``action_range`` units) and
+        ``seg [P]`` long (its index; feed it to :meth:`record`).
         """
         valid = states >= 0
         s = states.clamp_min(0).unsqueeze(-1)
@@ -313,18 +313,18 @@ class TbfEnsemble(nn.Module):
 
     @torch.no_grad()
     def record(self, states: Tensor, seg: Tensor, reward: Tensor, mask: Tensor) -> Tensor:
-        """Store the step of the runs in ``mask [R]`` (reward ``[R]`` of the executed action) and,
+        """Store the step of the runs in ``mask [P]`` (reward ``[P]`` of the executed action) and,
         where an episode ends (a negative reward or ``H`` records), learn from it.
 
-        Returns ``mistake [R]`` bool (``mask & reward < 0``).
+        Returns ``mistake [P]`` bool (``mask & reward < 0``).
         """
         mistake = mask & (reward < 0)
         if self._frozen is not None:
             return mistake
-        executed = self.seg_interval.gather(2, seg.view(-1, 1, 1).expand(-1, self.N, 1)).squeeze(-1)  # [R, N]
+        executed = self.seg_interval.gather(2, seg.view(-1, 1, 1).expand(-1, self.L, 1)).squeeze(-1)  # [P, L]
         valid = states >= 0
         voted = valid & (self._choice == executed)
-        col = self.ep_len.clamp_max(self.params.episode_steps - 1).view(-1, 1, 1).expand(-1, self.N, 1)
+        col = self.ep_len.clamp_max(self.params.episode_steps - 1).view(-1, 1, 1).expand(-1, self.L, 1)
         m3 = mask.view(-1, 1, 1)
         self.ep_state.scatter_(2, col, torch.where(m3, states.unsqueeze(-1), self.ep_state.gather(2, col)))
         self.ep_action.scatter_(2, col, torch.where(m3, executed.unsqueeze(-1), self.ep_action.gather(2, col)))
@@ -349,29 +349,29 @@ class TbfEnsemble(nn.Module):
         self.pending |= mask & ~fail
 
     def _end_episode(self, ended: Tensor, mistake: Tensor) -> None:
-        """Learn from the episodes of the runs in ``ended [R]`` (only their rows are touched)."""
-        p, N, H = self.params, self.N, self.params.episode_steps
+        """Learn from the episodes of the runs in ``ended [P]`` (only their rows are touched)."""
+        p, L, H = self.params, self.L, self.params.episode_steps
         runs = torch.nonzero(ended).flatten()
-        E = runs.numel()
-        q = self.q.index_select(0, runs).view(E * N, *self.q.shape[-2:])
-        gate = self.gate.index_select(0, runs).view(E * N, -1)
-        policy = self.policy.index_select(0, runs).view(E * N, -1)
-        states = self.ep_state.index_select(0, runs).view(E * N, H)
-        actions = self.ep_action.index_select(0, runs).view(E * N, H)
-        voted = self.ep_voted.index_select(0, runs).view(E * N, H)
+        n_ended = runs.numel()
+        q = self.q.index_select(0, runs).view(n_ended * L, *self.q.shape[-2:])
+        gate = self.gate.index_select(0, runs).view(n_ended * L, -1)
+        policy = self.policy.index_select(0, runs).view(n_ended * L, -1)
+        states = self.ep_state.index_select(0, runs).view(n_ended * L, H)
+        actions = self.ep_action.index_select(0, runs).view(n_ended * L, H)
+        voted = self.ep_voted.index_select(0, runs).view(n_ended * L, H)
         lm = self.active.index_select(0, runs).reshape(-1)  # learners in the subset
-        length = self.ep_len.index_select(0, runs).unsqueeze(1).expand(E, N).reshape(-1)
+        length = self.ep_len.index_select(0, runs).unsqueeze(1).expand(n_ended, L).reshape(-1)
         fail_run = mistake.index_select(0, runs)
-        failed = fail_run.unsqueeze(1).expand(E, N).reshape(-1)
+        failed = fail_run.unsqueeze(1).expand(n_ended, L).reshape(-1)
         if p.q_update == "episode":
             backward_update_(q, states, actions, length, failed, beta=p.beta_l, lam=p.lam, period=self.period, mask=lm)
         update_gate_(gate, states, voted, length, failed, near=p.gate_near, far=p.gate_far, up=p.gate_up,
                      down=p.gate_down, mask=lm)
         changed = mutate_(policy, q, gate, lm & failed)  # after a mistake: pi <- pi* where U > 0
-        self.q.index_copy_(0, runs, q.view(E, N, *q.shape[-2:]))
-        self.gate.index_copy_(0, runs, gate.view(E, N, -1))
-        self.policy.index_copy_(0, runs, policy.view(E, N, -1))
-        self.mutations.index_add_(0, runs, changed.view(E, N).sum(1))
+        self.q.index_copy_(0, runs, q.view(n_ended, L, *q.shape[-2:]))
+        self.gate.index_copy_(0, runs, gate.view(n_ended, L, -1))
+        self.policy.index_copy_(0, runs, policy.view(n_ended, L, -1))
+        self.mutations.index_add_(0, runs, changed.view(n_ended, L).sum(1))
         self.mistakes.add_(mistake.long())
         self.subset.grow(mistake, p.grow)
         self.ep_len.masked_fill_(ended, 0)
@@ -381,7 +381,7 @@ class TbfEnsemble(nn.Module):
 
     # ---- bookkeeping
     def categories(self) -> Tensor:
-        """``[R, N]`` long: states created by each learner's ART."""
+        """``[P, L]`` long: states created by each learner's ART."""
         return self.art.count
 
     def load_state_dict(self, state_dict, strict: bool = True, assign: bool = False):

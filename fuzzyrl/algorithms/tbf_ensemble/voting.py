@@ -1,7 +1,8 @@
 r"""P4's vote (eq 15), the U gate and the growing subset of voting learners, batched.
 
-Pure functions over ``P`` ensembles (runs) of ``L`` learners each; see :mod:`.ensemble` for the
-learner that uses them and the choices P4 leaves open.
+Pure functions over ``P`` ensembles (runs) of ``L`` learners each (``PL`` when the two are
+flattened), ``A`` intervals per learner and ``E`` elementary segments; see :mod:`.ensemble` for
+the learner that uses them and the choices P4 leaves open.
 
 * :func:`random_partitions`, :func:`interval_of`, :func:`action_segments`,
   :func:`segment_intervals` -- each learner's random partition of the action range into ``A``
@@ -62,21 +63,21 @@ def action_segments(edges: Tensor) -> tuple[Tensor, Tensor]:
     """The elementary segments cut by all learners' edges of a run.
 
     Args:
-        edges: ``[R, N, A + 1]``.
+        edges: ``[P, L, A + 1]``.
 
     Returns:
-        ``mids [R, S]`` and ``widths [R, S]`` (``S = N (A - 1) + 1``; zero-width segments
+        ``mids [P, E]`` and ``widths [P, E]`` (``E = L (A - 1) + 1``; zero-width segments
         where cuts coincide).
     """
     r, n, a1 = edges.shape
     lo, hi = edges[:, :1, 0], edges[:, :1, -1]
     cuts = edges[:, :, 1:-1].reshape(r, -1).sort(dim=-1).values
-    pts = torch.cat([lo, cuts, hi], dim=-1)  # [R, S + 1]
+    pts = torch.cat([lo, cuts, hi], dim=-1)  # [P, E + 1]
     return 0.5 * (pts[:, 1:] + pts[:, :-1]), pts[:, 1:] - pts[:, :-1]
 
 
 def segment_intervals(edges: Tensor, mids: Tensor) -> Tensor:
-    """``[R, N, S]`` long: the interval of learner ``l`` containing segment ``s`` (its midpoint)."""
+    """``[P, L, E]`` long: the interval of learner ``l`` containing segment ``s`` (its midpoint)."""
     n = edges.shape[1]
     inner = edges[..., 1:-1].contiguous()
     return torch.searchsorted(inner, mids.unsqueeze(1).expand(-1, n, -1).contiguous(), right=True)
@@ -92,13 +93,13 @@ def vote_counts(choice: Tensor, seg_interval: Tensor, weight: Tensor) -> Tensor:
     r"""Eq 15's sum for every segment: :math:`\sum_l [s \in \pi^l(s^l)] \, w_l`.
 
     Args:
-        choice: ``[R, N]`` long, each learner's proposed interval ``pi^l(s^l)`` (any value
+        choice: ``[P, L]`` long, each learner's proposed interval ``pi^l(s^l)`` (any value
             where ``weight`` is 0).
-        seg_interval: ``[R, N, S]`` from :func:`segment_intervals`.
-        weight: ``[R, N]``: ``1 - U^l(s^l)`` for voters, 0 for learners that do not vote.
+        seg_interval: ``[P, L, E]`` from :func:`segment_intervals`.
+        weight: ``[P, L]``: ``1 - U^l(s^l)`` for voters, 0 for learners that do not vote.
 
     Returns:
-        ``votes [R, S]``.
+        ``votes [P, E]``.
     """
     hit = seg_interval == choice.unsqueeze(-1)
     return (hit.to(weight.dtype) * weight.unsqueeze(-1)).sum(dim=1)
@@ -109,15 +110,15 @@ def select_segment(votes: Tensor, widths: Tensor, u: Tensor, secondary: Tensor |
     """The most voted segment of each run; ties at random, with probability proportional to width.
 
     Args:
-        votes: ``[R, S]``; widths: ``[R, S]`` (> 0 for a segment to be eligible); u: ``[R, S]``
+        votes: ``[P, E]``; widths: ``[P, E]`` (> 0 for a segment to be eligible); u: ``[P, E]``
             uniform [0, 1) draws (Gumbel tie-break).
-        secondary: ``[R, S]`` or None: among segments tied on ``votes``, those with the most
+        secondary: ``[P, E]`` or None: among segments tied on ``votes``, those with the most
             ``secondary`` votes win before the random draw (the ensemble passes the ungated
             counts, so when the gate discards every vote the learners' policies still decide).
         tol: votes within ``tol`` of the maximum count as tied.
 
     Returns:
-        ``[R]`` long segment index.
+        ``[P]`` long segment index.
     """
     ok = widths > 0
     ninf = torch.full_like(votes, -torch.inf)
@@ -159,17 +160,17 @@ def update_gate_(
     Decreases are applied before increases; ``U`` is clipped to [0, 1] after each.
 
     Args:
-        gate: ``[P, K]`` ``U`` values.
-        states: ``[P, H]`` long (< 0: learner inactive at that record); voted: ``[P, H]`` bool.
-        length: ``[P]`` records; failed: ``[P]`` bool.
+        gate: ``[PL, K]`` ``U`` values.
+        states: ``[PL, H]`` long (< 0: learner inactive at that record); voted: ``[PL, H]`` bool.
+        length: ``[PL]`` records; failed: ``[PL]`` bool.
         near, far: record counts (``near <= far``); up, down: steps in [0, 1].
-        mask: ``[P]`` bool, learners whose episode ends now.
+        mask: ``[PL]`` bool, learners whose episode ends now.
 
     Returns:
         ``gate``.
     """
     p, h = states.shape
-    d = length.unsqueeze(1) - 1 - torch.arange(h, device=states.device)  # [P, H]
+    d = length.unsqueeze(1) - 1 - torch.arange(h, device=states.device)  # [PL, H]
     ok = voted & (states >= 0) & (d >= 0)
     if mask is not None:
         ok &= mask.unsqueeze(1)
@@ -186,11 +187,11 @@ def mutate_(policy: Tensor, q: Tensor, gate: Tensor, mask: Tensor | None = None)
     """After a mistake: ``pi(s) <- pi*(s)`` wherever ``U(s) > 0`` (P4 sec. II-C), in place.
 
     Args:
-        policy: ``[P, K]`` long; q: ``[P, K, A]``; gate: ``[P, K]``.
-        mask: ``[P]`` bool, learners that mutate now (default all).
+        policy: ``[PL, K]`` long; q: ``[PL, K, A]``; gate: ``[PL, K]``.
+        mask: ``[PL]`` bool, learners that mutate now (default all).
 
     Returns:
-        ``[P]`` long: entries whose interval changed.
+        ``[PL]`` long: entries whose interval changed.
     """
     where = gate > 0
     if mask is not None:
@@ -204,7 +205,7 @@ def mutate_(policy: Tensor, q: Tensor, gate: Tensor, mask: Tensor | None = None)
 class ActiveSubset:
     """The learners that vote and learn: a random join order per run and a size per run.
 
-    ``rank [R, N]`` is each learner's place in its run's join order (a keyed random
+    ``rank [P, L]`` is each learner's place in its run's join order (a keyed random
     permutation); learners with ``rank < size`` are active. :meth:`grow` adds the next ones.
     """
 
@@ -213,17 +214,17 @@ class ActiveSubset:
 
     @classmethod
     def random(cls, rng: KeyedRNG, num_learners: int, initial: int) -> ActiveSubset:
-        u = rng.uniform((num_learners,))  # [R, N]
+        u = rng.uniform((num_learners,))  # [P, L]
         rank = u.argsort(dim=1, stable=True).argsort(dim=1, stable=True)
         size = torch.full((u.shape[0],), min(initial, num_learners), dtype=torch.long, device=u.device)
         return cls(rank, size)
 
     @property
     def mask(self) -> Tensor:
-        """``[R, N]`` bool: active learners."""
+        """``[P, L]`` bool: active learners."""
         return self.rank < self.size.unsqueeze(1)
 
     def grow(self, where: Tensor, k: int) -> None:
-        """Add ``k`` learners (the next in the join order, capped at ``N``) to the runs in ``where [R]``."""
+        """Add ``k`` learners (the next in the join order, capped at ``L``) to the runs in ``where [P]``."""
         n = self.rank.shape[1]
         self.size.copy_(torch.where(where, (self.size + k).clamp_max(n), self.size))
