@@ -233,11 +233,12 @@ def main(argv=None) -> dict:
     goal = {"one": 1.0, "batch": 10.0}
     for group, label in (("one", "1 model"), ("batch", f"{p} models")):
         base = med[f"{group}_fuzzyrl"]
-        print(f"  {label:>10}  fuzzyrl {base:9.3f} ms/insert   (goal <= {goal[group]:g} ms)")
+        print(f"  {label:>10}  fuzzyrl  {base:10.3f} ms/insert   (goal <= {goal[group]:g} ms)")
         for peer in ("plain", "gpytorch"):
             key = f"{group}_{peer}"
             if key in med:
-                print(f"  {'':>10}  {peer:<8}{med[key]:9.3f} ms/insert   ratio {med[key] / base:7.1f}x")
+                print(f"  {'':>10}  {peer:<8} {med[key]:10.3f} ms/insert"
+                      f"   ratio {med[key] / base:7.1f}x")
     if args.json:
         print(json.dumps(res, indent=1))
     return res

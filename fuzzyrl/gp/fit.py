@@ -1,4 +1,4 @@
-r"""Fit GP hyperparameters by maximising the log marginal likelihood (optional; P3 keeps them fixed).
+r"""Fit GP hyperparameters by maximising the log marginal likelihood (optional: P3 fixes them).
 
 Adam on the raw parameters (``raw_lengthscale``, ``raw_noise``), each model its own objective::
 

@@ -48,11 +48,11 @@ If an old point ``j`` loses, the update is "remove ``j``, then insert ``x`` into
 symmetric rank-2 update ``Q += -a a^T / a_j + gamma' u u^T`` (and a rank-2 update of ``alpha``),
 one batched ``baddbmm`` (``gamma' = 1 / (1 / gamma + q_j^2 / a_j)``). The new point's row and
 column are what that update leaves (``-gamma' q'`` and ``gamma'`` on the diagonal, eq 7-9) up to
-rounding, so they are not written separately. Below capacity the removal coefficient is zero and the new point goes to
-slot ``count``. Stored points occupy slots ``0 .. count - 1``; rows and columns of ``Q`` and
-entries of ``alpha`` for unused slots are zero, which is what lets unused slots drop out of
-every sum without a mask. Rounding drifts ``Q`` away from ``C^-1`` over many updates;
-:func:`sogp_health` measures ``|C Q - I|`` and :func:`sogp_refresh` recomputes ``Q`` and
+rounding, so they are not written separately. Below capacity the removal coefficient is zero
+and the new point goes to slot ``count``. Stored points occupy slots ``0 .. count - 1``; rows and
+columns of ``Q`` and entries of ``alpha`` for unused slots are zero, which is what lets unused
+slots drop out of every sum without a mask. Rounding drifts ``Q`` away from ``C^-1`` over many
+updates; :func:`sogp_health` measures ``|C Q - I|`` and :func:`sogp_refresh` recomputes ``Q`` and
 ``alpha`` from the stored points (Cholesky).
 
 >>> import torch

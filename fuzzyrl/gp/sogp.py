@@ -177,7 +177,8 @@ class SparseOnlineGP(GPHyperparameters):
         p = self.num_models
         ls, s2 = self._flat()
         st, info = sogp_insert(
-            self.state(), x.reshape(p, d).to(self.basis.dtype), y.reshape(p, o).to(self.basis.dtype),
+            self.state(), x.reshape(p, d).to(self.basis.dtype),
+            y.reshape(p, o).to(self.basis.dtype),
             ls, s2, mask=None if mask is None else mask.reshape(p),
             novelty_threshold=self.novelty_threshold, inplace=True)
         self._load(st)
