@@ -4,6 +4,9 @@
 
     fuzzyrl list                          configs found (./configs and the repository's)
     fuzzyrl train CONFIG [key=value ...]  run a trainer from a YAML preset, with overrides
+    fuzzyrl sweep CONFIG [key=[v1,v2,...] ...] [--seeds N] [--per-trial K]
+                  [--address local|auto|HOST:PORT|ray://HOST:PORT] [--workers N] [--resume DIR]
+                                          a grid x seeds as trials, on Ray Tune or in process
     fuzzyrl eval RUN [--map FILE] [--json]
     fuzzyrl export RUN                    write the run's policy (TorchScript, torch.export, FLL)
     fuzzyrl bench NAME [--json] [args]    a benchmark from benchmarks/ (NAME or "all")
@@ -135,6 +138,41 @@ def cmd_train(args) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    from . import sweep as sw
+
+    from .runs import RunDir, atomic_write_text
+
+    if args.resume:
+        root = Path(args.resume)
+        if not (root / "sweep.json").is_file():
+            raise SystemExit(f"fuzzyrl sweep: --resume {root}: not a sweep directory (no sweep.json)")
+        plan = json.loads((root / "sweep.json").read_text())
+        if args.config:  # the same command again: its plan must be the one on disk
+            again = sw.plan(args.config, args.grid, seeds=args.seeds, per_trial=args.per_trial)
+            if again["trials"] != plan["trials"] or again["preset"] != plan["preset"]:
+                raise SystemExit(f"fuzzyrl sweep: --resume {root}: CONFIG and grid differ from the sweep's "
+                                 "(give --resume DIR alone to continue it as planned)")
+    else:
+        if not args.config:
+            raise SystemExit("fuzzyrl sweep: give a CONFIG (or --resume DIR)")
+        plan = sw.plan(args.config, args.grid, seeds=args.seeds, per_trial=args.per_trial)
+    if args.workers is not None and args.workers < 1:
+        raise SystemExit(f"fuzzyrl sweep: --workers: {args.workers} is not >= 1")
+    if args.workers and args.address != "local":
+        raise SystemExit("fuzzyrl sweep: --workers starts a Ray cluster on this machine; "
+                         "with --address the cluster's size is its own")
+    use_ray = sw.connect(args.address, args.workers)  # an unreachable cluster fails here, before any file
+    if not args.resume:
+        root = RunDir.create(f"sweep-{plan['name']}", root=args.runs).path
+        atomic_write_text(root / "sweep.json", json.dumps(plan, indent=1))
+    sw.run_sweep(plan, root, use_ray=use_ray, cpus=args.cpus_per_trial, gpus=args.gpus_per_trial,
+                 max_failures=args.max_failures)
+    print((root / "sweep.md").read_text())
+    print(f"sweep directory: {root}")
+    return 0
+
+
 def _open_run(path: str):
     from .config import load_config, read_preset
     from .runs import RunDir
@@ -203,6 +241,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", metavar="RUN", help="resume the run in this directory from its last checkpoint")
     p.add_argument("--runs", default="runs", help="parent directory for new runs (default: runs)")
     p.set_defaults(func=cmd_train)
+    p = sub.add_parser("sweep", help="a grid of configs x seeds as trials (Ray Tune or in process)")
+    p.add_argument("config", nargs="?", help="a YAML preset path or a config name (not needed with --resume)")
+    p.add_argument("grid", nargs="*", help="key=[v1,v2,...] grid axes and key=value fixed overrides")
+    p.add_argument("--seeds", type=int, help="learners per cell (the trainer's seeds / runs key)")
+    p.add_argument("--per-trial", type=int, help="most learners in one trial (default: one cell per trial)")
+    p.add_argument("--address", default="local",
+                   help="local (default: in this process), auto, HOST:PORT or ray://HOST:PORT of a Ray cluster")
+    p.add_argument("--workers", type=int, help="start a Ray cluster of this many CPUs on this machine")
+    p.add_argument("--cpus-per-trial", type=float, default=1, help="Ray CPUs per trial (default 1)")
+    p.add_argument("--gpus-per-trial", type=float, default=0, help="Ray GPUs per trial (default 0)")
+    p.add_argument("--max-failures", type=int, default=3, help="Ray retries of a failed trial (default 3)")
+    p.add_argument("--resume", metavar="DIR", help="continue the sweep in DIR (finished trials are kept)")
+    p.add_argument("--runs", default="runs", help="parent directory for new sweeps (default: runs)")
+    p.set_defaults(func=cmd_sweep)
     p = sub.add_parser("eval", help="evaluate a run's learned controller")
     p.add_argument("run")
     p.add_argument("--map", help="a built-in map name or a map file")
@@ -225,7 +277,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("PYTHONUNBUFFERED", "1")
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args, extra = parser.parse_known_args(argv)
+    if extra and args.command == "sweep" and all("=" in e and not e.startswith("-") for e in extra):
+        args.grid += extra  # grid items given after an option (`--seeds 2 steps=300`)
+    elif extra:
+        parser.error(f"unrecognized arguments: {' '.join(extra)}")
     return int(args.func(args) or 0)
 
 

@@ -290,6 +290,8 @@ def _checkpoint(run, learner, drv, sim, step, traj, traj_mistake, curves) -> Non
         "sim": {n: getattr(sim.state, n) for n in sim.state.tensor_fields()},
         "trajectory": traj, "trajectory_mistake": traj_mistake, "curves": curves,
     })
+    if hasattr(run, "on_checkpoint"):  # a `fuzzyrl sweep` trial: tells Ray Tune
+        run.on_checkpoint(step)
 
 
 # ---------------------------------------------------------------------------------- results
@@ -397,6 +399,33 @@ def plot_learning(run: RunDir, config: Config, sim, drv: Driver, traj, traj_mist
         segs = torch.stack([traj[int(drv.learned_step[i]) - need: int(drv.learned_step[i]), i] for i in done], 1)
         sim.render_png(run.plot_path("trajectory_last_laps.png"), segs[::2], labels=[f"run {config.first_run + i}" for i in done],
                        title=f"last {config.learned_minutes:g} minutes before learned (P4 fig 7)")
+
+
+# ---------------------------------------------------------------------------------- sweeps
+# What `fuzzyrl sweep` (fuzzyrl/sweep.py) needs to split this trainer's runs over trials.
+SWEEP_SEEDS = "runs"
+"""the key ``--seeds`` sets: independent ensembles"""
+SWEEP_AXES: dict[str, str] = {}
+"""no parameter varies per run inside one batch: every other grid key makes its own population"""
+SWEEP_METRIC = ("learning_minutes", "learning time [simulated min] (runs that learned)")
+"""the per-run number a sweep plots, and its axis label"""
+
+
+def sweep_population(config: Config) -> int:
+    """Runs of the batch ``config`` describes (what a sweep splits into trials)."""
+    return config.runs
+
+
+def sweep_slice(config: Config, offset: int, count: int) -> list[str]:
+    """Overrides that make a batch of runs ``offset .. offset + count - 1`` of ``config``'s."""
+    return [f"first_run={config.first_run + offset}", f"runs={count}"]
+
+
+def sweep_rows(config: Config, results: dict) -> list[dict]:
+    """One row per run of a ``results.json``: its global id and numbers (one cell per config)."""
+    return [dict(id=p["run"], cell={}, learned=p["learned"], learning_minutes=p["learning_minutes"],
+                 mistakes=p["mistakes"], subset=p["subset"], categories_mean=p["categories_mean"])
+            for p in results["per_run"]]
 
 
 # ---------------------------------------------------------------------------------- evaluation

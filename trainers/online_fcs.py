@@ -62,6 +62,13 @@ class Config:
     """independent learners per sweep cell"""
     seed: int = 0
     """base seed (noise, GA random streams)"""
+    first_learner: int = 0
+    """global id of this run's first learner: a run may hold a slice of the grid x seeds
+    population (``fuzzyrl sweep`` trials); learner i is in cell i // seeds, and its random
+    streams, noise and map follow the id, so it learns the same in any slice"""
+    learners: int = 0
+    """learners in this run, ids first_learner, first_learner + 1, ... (0: up to the end of the
+    population, len(grid) * seeds)"""
     steps: int = 60_000
     """step budget (0.1 s control steps: 60 000 = 100 simulated minutes)"""
     stop: str = "escape"
@@ -113,6 +120,14 @@ class Config:
         check_range("trajectory_learners", self.trajectory_learners, 0)
         check_range("log_every", self.log_every, 1)
         check_range("checkpoint_every", self.checkpoint_every, 1)
+        total = len(self.grid()) * self.seeds
+        check_range("first_learner", self.first_learner, 0, total - 1)
+        check_range("learners", self.learners, 0, total - self.first_learner)
+
+    def members(self) -> torch.Tensor:
+        """``[P]`` global ids of this run's learners."""
+        total = len(self.grid()) * self.seeds
+        return torch.arange(self.first_learner, self.first_learner + (self.learners or total - self.first_learner))
 
     def axes(self) -> dict[str, list[float]]:
         """The sweep's values of pm, pc and length_factor (the ``fcs`` value where not swept)."""
@@ -190,10 +205,11 @@ def build_learner(config: Config, robot, P: int, members: torch.Tensor | None = 
 
 # ---------------------------------------------------------------------------------- train
 def train(config: Config, run: RunDir) -> dict:
-    P = len(config.grid()) * config.seeds
-    sim = make_world(config, P, config.maps, config.seed)
-    jitter_starts(sim, config, config.seed)
-    hflc, learner = build_learner(config, sim.model.robot, P)
+    members = config.members()
+    P = len(members)
+    sim = make_world(config, P, config.maps, config.seed, members)
+    jitter_starts(sim, config, config.seed, members)
+    hflc, learner = build_learner(config, sim.model.robot, P, members)
     start_step, traj = 0, []
     ck = run.checkpoint_path()
     if ck.is_file():  # resume
@@ -255,6 +271,8 @@ def _checkpoint(run: RunDir, learner: OnlineFCS, sim, step: int, traj: list) -> 
         "sim": {n: getattr(sim.state, n) for n in sim.state.tensor_fields()},
         "trajectory": torch.stack(traj) if traj else torch.zeros(0),
     })
+    if hasattr(run, "on_checkpoint"):  # a `fuzzyrl sweep` trial: tells Ray Tune
+        run.on_checkpoint(step)
 
 
 # ---------------------------------------------------------------------------------- results
@@ -273,13 +291,15 @@ def summarize(config: Config, learner: OnlineFCS, steps: int) -> dict:
     if config.max_generations:
         ok &= learner.generations < config.max_generations
     gens = learner.generations.tolist()
-    grid = config.grid()
+    ids = config.members().tolist()
     cells = []
-    for c, (pm, pc, lf) in enumerate(grid):
-        sl = slice(c * config.seeds, (c + 1) * config.seeds)
-        g = [gens[i] for i in range(sl.start, sl.stop) if bool(ok[i])]
-        cells.append(dict(pm=pm, pc=pc, length_factor=lf, solved=len(g), of=config.seeds, generations=_stats(g)))
-    learners = [dict(learner=i, success=bool(ok[i]), escaped=bool(escaped[i]), generations=gens[i],
+    for c, (pm, pc, lf) in enumerate(config.grid()):  # the cells this run holds learners of
+        mine = [i for i, m in enumerate(ids) if m // config.seeds == c]
+        if not mine:
+            continue
+        g = [gens[i] for i in mine if bool(ok[i])]
+        cells.append(dict(pm=pm, pc=pc, length_factor=lf, solved=len(g), of=len(mine), generations=_stats(g)))
+    learners = [dict(learner=ids[i], success=bool(ok[i]), escaped=bool(escaped[i]), generations=gens[i],
                      ltm_hits=int(learner.ltm_hits[i]), ltm_trials=int(learner.ltm_trials[i]),
                      situations=int(learner.situations[i]), escape_minutes=float(learner.escape_step[i]) * 0.1 / 60,
                      **{f"rules_{n}": int(changed[n][i]) for n in changed})
@@ -394,6 +414,39 @@ def plot_learning(run: RunDir, config: Config, learner: OnlineFCS, sim, traj) ->
         dict(policy=lambda x: oa0(x, 0), base=base, axes=(1, 2), ranges=(sonar, sonar), labels=("MFS [m]", "RFS [m]"),
              output_label="left [m/s]", title="learned OA, left wheel (LFS 2 m)"),
     ], title="learned obstacle avoidance, learner 0")
+
+
+# ---------------------------------------------------------------------------------- sweeps
+# What `fuzzyrl sweep` (fuzzyrl/sweep.py) needs to split this trainer's population over trials.
+SWEEP_SEEDS = "seeds"
+"""the key ``--seeds`` sets: learners per cell"""
+SWEEP_AXES = {"fcs.pm": "sweep.pm", "fcs.pc": "sweep.pc", "fcs.length_factor": "sweep.length_factor"}
+"""grid keys one run varies per learner: a sweep folds them into the ``sweep`` lists (one population)"""
+SWEEP_METRIC = ("generations_solved", "GA generations (seeds that solved)")
+"""the per-learner number a sweep plots, and its axis label"""
+
+
+def sweep_population(config: Config) -> int:
+    """Learners of the run ``config`` describes (the population a sweep splits into trials)."""
+    return len(config.members())
+
+
+def sweep_slice(config: Config, offset: int, count: int) -> list[str]:
+    """Overrides that make a run of learners ``offset .. offset + count - 1`` of ``config``'s."""
+    return [f"first_learner={config.first_learner + offset}", f"learners={count}"]
+
+
+def sweep_rows(config: Config, results: dict) -> list[dict]:
+    """One row per learner of a run's ``results.json``: its global id, cell and numbers."""
+    grid = config.grid()
+    rows = []
+    for x in results["learners"]:
+        pm, pc, lf = grid[x["learner"] // config.seeds]
+        rows.append(dict(id=x["learner"], cell={"fcs.pm": pm, "fcs.pc": pc, "fcs.length_factor": lf},
+                         success=x["success"], generations_solved=x["generations"] if x["success"] else None,
+                         generations=x["generations"], situations=x["situations"], ltm_hits=x["ltm_hits"],
+                         escape_minutes=x["escape_minutes"] if x["escaped"] else None))
+    return rows
 
 
 # ---------------------------------------------------------------------------------- eval / export
