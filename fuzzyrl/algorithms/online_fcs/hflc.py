@@ -86,6 +86,8 @@ def p1_hflc(
     front: tuple[float, float] = (0.40, 1.00),
     side: tuple[float, float] = (0.18, 0.36),
     bearing_peaks_deg: Sequence[float] = (-90.0, -50.0, -20.0, 0.0, 20.0, 50.0, 90.0),
+    learn_mf: bool = False,
+    learn_consequents: bool = False,
     dtype: torch.dtype = torch.float32,
 ) -> HierarchicalController:
     """P1's hierarchical fuzzy logic controller (HFLC).
@@ -104,6 +106,15 @@ def p1_hflc(
             speed), ``"left"`` (L, M) or ``"right"`` (M, L) -- a slight bias, never zero speed.
         front, side: (A, B) of the front and side sensors [m] (P1: 40/100 cm and 18/36 cm).
         bearing_peaks_deg: the seven goal-bearing set peaks [deg] (a choice; figure 5 is not legible).
+        learn_mf: the input sets of all four behaviours are parameters (ordered,
+            constrained parametrisation), for fine-tuning by gradient (the context sets stay fixed).
+        learn_consequents: every rule of all four behaviours gets a learnable crisp consequent
+            (``consequent_values [*P, R_b, 2]`` m/s, initialised from the named sets' peaks, so the
+            controller's output is unchanged at initialisation). P1's GA still writes set indices
+            through :func:`set_learned_consequents_`, which then refreshes these values.
+
+    With both flags off (the default) the controller has no parameters: P1's learner and
+    trainer use it that way.
 
     Input ``x: [*P, *B, 8]`` in the order of :data:`P1_SENSORS`; output ``[*P, *B, 2]``
     (left, right) wheel speeds [m/s].
@@ -126,6 +137,7 @@ def p1_hflc(
         return FuzzyController(
             ins, outputs, RuleBase(ant, consequents=cons), tnorm="product",
             defuzz="weighted_average", batch_shape=batch_shape, dtype=dtype,
+            learn_mf=learn_mf, learn_consequents=learn_consequents,
         )
 
     pk = [math.radians(v) for v in bearing_peaks_deg]
@@ -137,7 +149,7 @@ def p1_hflc(
     goal_text = "\n".join(f"IF bearing IS {s} THEN left IS {l} AND right IS {r}" for s, l, r in _P1_GOAL_TABLE)
     goal = FuzzyController(
         [bearing], outputs, goal_text, tnorm="product", defuzz="weighted_average",
-        batch_shape=batch_shape, dtype=dtype,
+        batch_shape=batch_shape, dtype=dtype, learn_mf=learn_mf, learn_consequents=learn_consequents,
     )
     behaviours = {
         name: learned(P1_BEHAVIOUR_SENSORS[name], *(front if name == "obstacle_avoidance" else side))
@@ -176,5 +188,9 @@ def set_learned_consequents_(hflc: HierarchicalController, cons: Tensor, mask: T
         if name not in P1_LEARNED:
             continue
         lo, hi = hflc.rule_offsets[b], hflc.rule_offsets[b + 1]
-        dst = hflc.behaviours[name].consequents
+        beh = hflc.behaviours[name]
+        dst = beh.consequents
         dst.copy_(torch.where(m.view(-1, 1, 1), cons[:, lo:hi], dst))
+        if beh.consequent_values is not None:  # learn_consequents: the crisp values follow the sets
+            with torch.no_grad():
+                beh.consequent_values.copy_(torch.where(m.view(-1, 1, 1), beh._peak_values(dst), beh.consequent_values))
