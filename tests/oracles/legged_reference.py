@@ -17,6 +17,7 @@ import math
 
 import numpy as np
 import torch
+
 from fuzzyrl.envs.legged.config import SoccerConfig
 from fuzzyrl.envs.legged.ids import Command, HeadMode
 from fuzzyrl.envs.legged.model import SoccerModel
