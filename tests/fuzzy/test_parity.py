@@ -233,12 +233,10 @@ def _no_fire_as_zero(ref):
 # --------------------------------------------------------------------------------------------
 
 N_WEIGHTED, N_COA, N_CENTROID, N_GAUSS_OUT, N_SKFUZZY, N_EXACT = 50, 50, 50, 20, 24, 40
-MEASURED: dict[str, float] = {}  # max errors, printed by test_report (pytest -s)
 
 
 def _check(name, got, ref, tol):
     err = float(np.max(np.abs(got - ref))) if got.size else 0.0
-    MEASURED[name] = max(MEASURED.get(name, 0.0), err)
     assert err <= tol, f"{name}: max error {err:.3g} > {tol:.3g}"
 
 
@@ -259,7 +257,11 @@ def test_weighted_vs_pyfuzzylite(aggregation):
         flc = to_fuzzyrl(spec, defuzz, default=0.0 if default == "nan" else 0.25)
         res = flc.infer(torch.tensor(x))
         fired_total += int(res.fired.sum())
-        assert np.array_equal(np.isnan(ref).any(1), ~res.fired.numpy()) or default != "nan"
+        unfired = ~res.fired.numpy()
+        if default == "nan":  # fuzzylite says "no output" exactly where fuzzyrl reports no rule fired
+            assert np.array_equal(np.isnan(ref).any(1), unfired)
+        else:  # both give the default there
+            assert np.array_equal(np.isnan(ref).any(1), np.zeros_like(unfired)) and np.all(ref[unfired] == 0.25)
         _check(f"pyfuzzylite {defuzz}", res.output.numpy(), _no_fire_as_zero(ref), 1e-12)
         # the same text through fuzzyrl's own FLL importer gives the same controller
         loaded = load_fll(text, dtype=F64)
@@ -283,10 +285,6 @@ def test_centroid_vs_pyfuzzylite(resolution):
         got = flc(torch.tensor(x)).numpy()
         width = np.array([v[1][1] - v[1][0] for v in spec["outputs"]])
         err = np.abs(got - ref).max(0)
-        MEASURED[f"pyfuzzylite centroid N={resolution} (x N/w)"] = max(
-            MEASURED.get(f"pyfuzzylite centroid N={resolution} (x N/w)", 0.0),
-            float((err / width * resolution).max()),
-        )
         assert (err <= width / resolution).all(), (err, width / resolution)
         loaded = load_fll(text, dtype=F64)
         _check("load_fll vs direct", loaded(torch.tensor(x)).numpy(), got, 1e-15)
@@ -309,10 +307,6 @@ def test_gaussian_output_grid_vs_pyfuzzylite():
         got = loaded(torch.tensor(x)).numpy()
         width = np.array([v[1][1] - v[1][0] for v in spec["outputs"]])
         err = np.abs(got - ref).max(0)
-        MEASURED["pyfuzzylite gaussian-output grid centroid (x N/w)"] = max(
-            MEASURED.get("pyfuzzylite gaussian-output grid centroid (x N/w)", 0.0),
-            float((err / width * n).max()),
-        )
         assert (err <= width / n).all()
 
 
@@ -502,8 +496,6 @@ def test_centroid_vs_skfuzzy_control():
         for o, (name, (lo, hi), _) in enumerate(spec["outputs"]):
             h = (hi - lo) / (n_out - 1)
             err = np.abs(np.asarray(sim.output[name]) - got[:, o]).max()
-            key = "skfuzzy control centroid n=1001 (x 1/h^2)"
-            MEASURED[key] = max(MEASURED.get(key, 0.0), float(err / h**2))
             assert err <= 10 * h**2, (err, h**2)
         checked += len(x)
     assert checked >= 100
@@ -526,13 +518,6 @@ def test_count_random_controllers():
     """The issue asks for >= 200 random controllers against the peers."""
     total = N_WEIGHTED + N_COA + 2 * N_CENTROID + N_GAUSS_OUT + N_SKFUZZY + N_EXACT + 30
     assert total >= 200
-
-
-def test_report(capsys):
-    """Print the measured max errors (run with -s); always passes."""
-    with capsys.disabled():
-        for k, v in sorted(MEASURED.items()):
-            print(f"  {k}: {v:.3g}")
 
 
 # --------------------------------------------------------------------------------------------
