@@ -23,9 +23,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def run(P: int, steps: int, device: str) -> dict:
-    from fuzzyrl.trainers import online_fcs as T
-
     from fuzzyrl.config import load_config
+    from fuzzyrl.trainers import online_fcs as T
 
     cfg = load_config(T.Config, {"maps": ["p1_complex"]}, [f"seeds={P}", f"device={device}"])
     sim = T.make_world(cfg, P, cfg.maps, cfg.seed)

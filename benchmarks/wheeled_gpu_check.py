@@ -29,6 +29,7 @@ def _bootstrap() -> None:
 
 def run(preset: str, m: str, n: int, steps: int, device: str):
     import torch
+
     from fuzzyrl.envs.wheeled import WheeledSim
 
     sim = WheeledSim(m, n, preset=preset, seed=7, device=device)
@@ -62,6 +63,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     _bootstrap()
     import torch
+
     from fuzzyrl.envs.wheeled import Control, WheeledSim, capture_steps, step
 
     if args.device.startswith("cuda") and not torch.cuda.is_available():

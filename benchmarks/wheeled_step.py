@@ -100,6 +100,7 @@ def _best(fn, repeats: int, sync) -> tuple[float, float]:
 def _measure(n, args, peers, layout, noise, device, sync, steps_for):
     """All peers at one robot count ``n``: ``(row, walls, padded rays)``."""
     import torch
+
     from fuzzyrl.envs.wheeled import Control, WheeledSim, capture_steps, step
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the peers live with the test oracles
     from oracles.wheeled_reference import NumpyWheeledEnv, torch_step
@@ -234,6 +235,7 @@ def main(argv=None) -> dict:
 
     torch.set_num_threads(args.threads)
     import warp as wp
+
     from fuzzyrl.envs.wheeled import p1_layout
 
     device = torch.device(args.device)

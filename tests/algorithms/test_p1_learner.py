@@ -7,10 +7,9 @@ import torch
 
 pytest.importorskip("warp")
 
-from fuzzyrl.trainers import online_fcs as T
-
 from fuzzyrl.algorithms.online_fcs.learner import BACK, TRIAL
 from fuzzyrl.config import load_config
+from fuzzyrl.trainers import online_fcs as T
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -6,6 +6,8 @@ import math
 
 import pytest
 import torch
+
+from fuzzyrl.config import ConfigError
 from fuzzyrl.envs.legged import (
     BEHAVIOURS,
     PLAYS,
@@ -17,8 +19,6 @@ from fuzzyrl.envs.legged import (
     p2_config,
 )
 from fuzzyrl.envs.legged.behaviours import FSM_STATES
-
-from fuzzyrl.config import ConfigError
 
 GOAL = (2.0, 0.0)  # the target goal on P2's 4 m x 3 m field
 

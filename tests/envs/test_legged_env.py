@@ -10,10 +10,10 @@ import sys
 import numpy as np
 import pytest
 import torch
-from fuzzyrl.envs.legged import BEHAVIOURS, COMMANDS, SoccerSim, p0_config, p2_config, preset
-from fuzzyrl.envs.legged.config import RobotConfig
 
 from fuzzyrl.config import ConfigError
+from fuzzyrl.envs.legged import BEHAVIOURS, COMMANDS, SoccerSim, p0_config, p2_config, preset
+from fuzzyrl.envs.legged.config import RobotConfig
 
 cuda = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
 
@@ -31,8 +31,9 @@ def test_import_fuzzyrl_stays_light():
 @pytest.mark.parametrize("level", ["primitive", "behaviour"])
 @pytest.mark.parametrize("monitor", [True, False])
 def test_check_env_specs(level, monitor):
-    from fuzzyrl.envs import SoccerEnv
     from torchrl.envs.utils import check_env_specs
+
+    from fuzzyrl.envs import SoccerEnv
 
     env = SoccerEnv(p2_config(), num_fields=4, level=level, start="play2", monitor=monitor)
     check_env_specs(env)
@@ -173,8 +174,9 @@ def test_parity_with_the_torch_and_numpy_reference_steps():
 
 
 def test_gymnasium_single_env_passes_check_env():
-    from fuzzyrl.envs.legged.gym import SoccerGymEnv
     from gymnasium.utils.env_checker import check_env
+
+    from fuzzyrl.envs.legged.gym import SoccerGymEnv
 
     for level in ("primitive", "behaviour"):
         check_env(SoccerGymEnv(level=level, start="play1"), skip_render_check=True)
@@ -182,6 +184,7 @@ def test_gymnasium_single_env_passes_check_env():
 
 def test_gymnasium_vector_env_next_step_autoreset_and_reset_mask():
     import gymnasium
+
     from fuzzyrl.envs.legged.gym import SoccerVectorEnv
 
     env = SoccerVectorEnv(4, config=p0_config(noise=False), start="play1", seed=0)
@@ -261,17 +264,19 @@ def test_cuda_matches_cpu_with_keyed_noise():
 @pytest.mark.gpu
 @cuda
 def test_cuda_env_specs():
-    from fuzzyrl.envs import SoccerEnv
     from torchrl.envs.utils import check_env_specs
+
+    from fuzzyrl.envs import SoccerEnv
 
     check_env_specs(SoccerEnv(num_fields=8, device="cuda"))
     check_env_specs(SoccerEnv(num_fields=8, device="cuda", level="behaviour"))
 
 
 def test_two_robots_per_field_play_one_against_one():
+    from torchrl.envs.utils import check_env_specs
+
     from fuzzyrl.envs import SoccerEnv
     from fuzzyrl.envs.legged import AttackerFSM
-    from torchrl.envs.utils import check_env_specs
 
     check_env_specs(SoccerEnv(p2_config(robots_per_field=2), num_fields=3))
     sim = SoccerSim(p2_config(robots_per_field=2), num_fields=32, attack=[1, -1] * 32)

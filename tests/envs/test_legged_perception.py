@@ -7,6 +7,7 @@ import math
 
 import pytest
 import torch
+
 from fuzzyrl.envs.legged import COMMANDS, SoccerSim, p0_config, p2_config
 
 FOV = math.radians(57.6)

@@ -11,6 +11,7 @@ import math
 
 import pytest
 import torch
+
 from fuzzyrl.envs.legged import COMMANDS, SoccerSim, p0_config
 from fuzzyrl.envs.legged.config import DEFAULT_STEP_TABLE
 

@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 import torch
+
 from fuzzyrl.envs import WheeledEnv, WheeledGymEnv, WheeledVectorEnv
 from fuzzyrl.envs.wheeled import MazeEscapeTask, get_map, save_map
 

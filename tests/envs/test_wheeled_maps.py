@@ -5,6 +5,7 @@ from collections import deque
 
 import numpy as np
 import pytest
+
 from fuzzyrl.envs.wheeled import (
     Map,
     MapError,

@@ -11,6 +11,10 @@ import sys
 import numpy as np
 import pytest
 import torch
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from oracles.wheeled_reference import footprint_overlaps, torch_sense, torch_step
+
 from fuzzyrl.envs.wheeled import (
     Control,
     Map,
@@ -31,9 +35,6 @@ from fuzzyrl.envs.wheeled import (
     step,
 )
 from fuzzyrl.envs.wheeled.kernels import SKIN
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
-from oracles.wheeled_reference import footprint_overlaps, torch_sense, torch_step
 
 FAR = Map(name="open", segments=[[100.0, -1.0, 100.0, 1.0]], start=[[0.0, 0.0, 0.0]])
 ROOM = Map(

@@ -15,10 +15,10 @@ from pathlib import Path
 
 import pytest
 import torch
-from fuzzyrl.trainers import ensemble_tbf as tbf
 
 from fuzzyrl.config import load_config
 from fuzzyrl.runs import RunDir, load_checkpoint
+from fuzzyrl.trainers import ensemble_tbf as tbf
 
 CONFIG = Path(__file__).resolve().parents[2] / "configs" / "p4_eq19.yaml"
 BUDGET = 90.0  # simulated minutes per run
