@@ -24,7 +24,7 @@ Ratios: ``a/b``, ``a/c`` and ``d/a``. Timings are the best of ``--repeats`` runs
 shared; the load average is printed). Warp's CPU backend runs a launch on one core, and every
 peer here runs on one thread, so each CPU row gives robot-steps per second of wall time and
 per CPU-second of the benchmark's thread (``*_cpu_s``: what a per-core figure means when other
-processes share the cores). Goals (issue 3): (a) >= 1e6 robot-steps/s per CPU core at N >= 4096;
+processes share the cores). Goals: (a) >= 1e6 robot-steps/s per CPU core at N >= 4096;
 (d) >= 50 % of (a); GPU (a) >= 2e9.
 """
 

@@ -1,4 +1,4 @@
-"""Wheeled robots: a Warp fleet simulator with range sensors and mazes (issue 3).
+"""Wheeled robots: a Warp fleet simulator with range sensors and mazes.
 
 Core (torch + Warp only): maps (:mod:`.maps`, :mod:`.builtin`), robot and sensor layouts
 (:mod:`.robot`), presets "p1" / "p4" naming a robot, layout, control period and task

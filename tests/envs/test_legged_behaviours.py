@@ -19,6 +19,7 @@ from fuzzyrl.envs.legged import (
     p2_config,
 )
 from fuzzyrl.envs.legged.behaviours import FSM_STATES
+from fuzzyrl.envs.legged.ids import Command
 
 GOAL = (2.0, 0.0)  # the target goal on P2's 4 m x 3 m field
 
@@ -116,7 +117,7 @@ def test_every_behaviour_stands_up_after_a_fall():
     sim = SoccerSim(cfg, num_fields=len(BEHAVIOURS))
     sim.state.fallen.fill_(3)
     sim.act(torch.arange(len(BEHAVIOURS)))
-    assert sim.state.cmd.tolist() == [11] * len(BEHAVIOURS)  # stand_up
+    assert sim.state.cmd.tolist() == [int(Command.STAND_UP)] * len(BEHAVIOURS)
 
 
 def test_behaviour_level_step_runs_until_the_feature_state_changes():
