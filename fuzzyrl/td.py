@@ -50,11 +50,13 @@ tensor(0.)
 from __future__ import annotations
 
 import functools
+from dataclasses import dataclass
 
 import torch
 from torch import Tensor, nn
 
 __all__ = [
+    "QLambdaParams",
     "TabularQ",
     "epsilon_greedy",
     "fuzzy_q_update",
@@ -576,6 +578,38 @@ def fuzzy_q_update(
 # --------------------------------------------------------------------------- module
 
 
+@dataclass
+class QLambdaParams:
+    """Parameters of a tabular (SMDP) Q / Q(lambda) learner with epsilon-greedy exploration.
+
+    Defaults are P2's (alpha = 0.1, epsilon = 1 %, lambda = 0.9, gamma = 0.9). ``lam = 0`` is
+    one-step Q-learning. A trainer config nests this (``learner: QLambdaParams``) and builds
+    the tables with :meth:`TabularQ.from_params`.
+    """
+
+    alpha: float = 0.1
+    """learning rate, in (0, 1]"""
+    gamma: float = 0.9
+    """discount per decision, in [0, 1]"""
+    lam: float = 0.9
+    """eligibility-trace decay per decision, in [0, 1]; 0 = one-step Q-learning"""
+    eps: float = 0.01
+    """exploration probability of the epsilon-greedy policy, in [0, 1]"""
+    watkins: bool = False
+    """cut the traces after an exploratory action (Watkins' Q(lambda)); False = naive, P2's form"""
+    q_init: float = 0.0
+    """initial value of every Q(s, a)"""
+
+    def __post_init__(self):
+        from .config import check_range
+
+        check_range("alpha", self.alpha, 0.0, 1.0, low_open=True)
+        check_range("gamma", self.gamma, 0.0, 1.0)
+        check_range("lam", self.lam, 0.0, 1.0)
+        check_range("eps", self.eps, 0.0, 1.0)
+        check_range("q_init", self.q_init, -1e9, 1e9)
+
+
 class TabularQ(nn.Module):
     """P tabular learners: buffers ``q`` and ``e`` of shape ``[P, S, A]`` and their parameters.
 
@@ -614,6 +648,12 @@ class TabularQ(nn.Module):
         shape = (learners, states, actions)
         self.register_buffer("q", torch.full(shape, float(q_init), dtype=dtype, device=device))
         self.register_buffer("e", torch.zeros(shape, dtype=dtype, device=device))
+
+    @classmethod
+    def from_params(cls, learners: int, states: int, actions: int, params: QLambdaParams, **kw) -> TabularQ:
+        """P = ``learners`` tables from a :class:`QLambdaParams` (``kw``: dtype, device)."""
+        return cls(learners, states, actions, alpha=params.alpha, gamma=params.gamma, lam=params.lam,
+                   watkins=params.watkins, q_init=params.q_init, **kw)  # fmt: skip
 
     @property
     def uses_traces(self) -> bool:
