@@ -5,11 +5,15 @@
 * :mod:`.inference` -- firing strengths, defuzzifiers (height, singleton COA, exact centroid);
 * :mod:`.controller` -- :class:`FuzzyController`, one controller or a population;
 * :mod:`.hierarchy` -- :class:`HierarchicalController`, behaviours fused by context rules;
-* :mod:`.fll` -- the fuzzylite language (FLL), load and dump;
+* :mod:`.engine` -- :class:`FuzzyEngine`, the general case: every fuzzylite term type
+  (:mod:`.terms`), norm and hedge (:mod:`.norms`), Function formulas (:mod:`.function`),
+  OR / NOT / parentheses, TSK-1, Tsukamoto, chained outputs, lock-range / lock-previous;
+* :mod:`.fll` -- the fuzzylite language (FLL), load (controller or engine) and dump;
 * :mod:`.kernel` -- a controller compiled into one Warp kernel (imports Warp; not loaded here).
 """
 
 from .controller import FuzzyController, FuzzyOutput
+from .engine import FuzzyEngine
 from .hierarchy import HierarchicalController, HierarchicalOutput
 from .membership import (
     MembershipFunctions,
@@ -27,6 +31,7 @@ from .rules import ANY, RuleBase, format_rules, full_grid, parse_rules
 __all__ = [
     "FuzzyController",
     "FuzzyOutput",
+    "FuzzyEngine",
     "HierarchicalController",
     "HierarchicalOutput",
     "MembershipFunctions",

@@ -87,7 +87,9 @@ import torch
 
 from . import membership as mf
 from .controller import FuzzyController
+from .engine import FuzzyEngine
 from .fll_dump import dump_fll
+from .fll_engine import engine_from_sections
 from .fll_syntax import (
     _SNORMS,
     _TNORMS,
@@ -118,8 +120,9 @@ def load_fll(
     dtype: torch.dtype = torch.float32,
     centroid: str | None = None,
     resolution: int | None = None,
+    engine: str = "auto",
     **options,
-) -> FuzzyController:
+) -> FuzzyController | FuzzyEngine:
     """Build a :class:`FuzzyController` from FLL text or an ``.fll`` file (subset: module doc).
 
     Args:
@@ -128,9 +131,14 @@ def load_fll(
         centroid: override the centroid method (default ``"exact"``, or ``"grid"`` when an
             output has gaussian sets).
         resolution: grid points for ``centroid="grid"`` (default: the FLL ``Centroid N`` + 1).
+        engine: ``"controller"`` -- a :class:`FuzzyController` (the fast, learnable subset in
+            the table above; anything else is an :class:`FllError`); ``"general"`` -- a
+            :class:`~fuzzyrl.fuzzy.engine.FuzzyEngine` (everything fuzzylite's examples use:
+            :mod:`fuzzyrl.fuzzy.fll_engine`); ``"auto"`` (default) -- the controller when the
+            engine fits it, else the general engine.
         **options: passed to :class:`FuzzyController` (``batch_shape``, ``learn_mf``,
             ``learn_output_mf``, ``learn_consequents``); ``tnorm``, ``defuzz`` and ``default``
-            come from the file.
+            come from the file. The general engine takes ``learnable`` only.
 
     ``default: nan`` (fuzzylite's "no output") becomes ``default=0``: fuzzyrl never returns
     NaN. Where no rule fires fuzzylite returns NaN and fuzzyrl returns 0 (and
@@ -144,7 +152,37 @@ def load_fll(
     for key in ("tnorm", "defuzz", "default"):
         if key in options:
             raise TypeError(f"load_fll: {key!r} comes from the FLL file and cannot be passed")
+    if engine not in ("auto", "controller", "general"):
+        raise ValueError(f"load_fll: engine {engine!r} is not one of 'auto', 'controller', 'general'")
     sections = _parse_sections(_read(source))
+    if engine == "general":
+        return _general(sections, dtype, options, centroid, resolution)
+    if engine == "auto":
+        try:
+            return _controller(sections, dtype, centroid, resolution, options)
+        except FllError as first:
+            try:
+                return _general(sections, dtype, options, centroid, resolution)
+            except FllError as err:
+                raise err from first
+    return _controller(sections, dtype, centroid, resolution, options)
+
+
+def _general(sections, dtype, options, centroid, resolution) -> FuzzyEngine:
+    """The general engine; the controller-only options are an error."""
+    bad = sorted(set(options) - {"learnable"})
+    if centroid is not None or resolution is not None:
+        bad += [k for k, v in (("centroid", centroid), ("resolution", resolution)) if v is not None]
+    if bad:
+        raise TypeError(f"load_fll: {', '.join(bad)} only apply to engine='controller' (the general "
+                        "engine takes learnable=, and each output's resolution from the file)")
+    return engine_from_sections(sections, dtype=dtype, learnable=bool(options.get("learnable", False)))
+
+
+def _controller(sections, dtype, centroid, resolution, options) -> FuzzyController:
+    """The :class:`FuzzyController` subset (module doc)."""
+    if "learnable" in options:
+        raise TypeError("load_fll: learnable= is for the general engine (use learn_mf= here)")
     ins = [s for s in sections if s.kind == "InputVariable"]
     outs = [s for s in sections if s.kind == "OutputVariable"]
     blocks = [s for s in sections if s.kind == "RuleBlock"]

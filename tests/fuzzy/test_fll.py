@@ -331,7 +331,7 @@ def test_obstacle_avoidance_mamdani():
     """The classic Mamdani example scales by AlgebraicProduct (not in the subset): a clear error;
     with implication Minimum (max-min) it fits and matches pyfuzzylite."""
     with pytest.raises(FllError, match="AlgebraicProduct") as err:
-        load_fll(OBSTACLE_AVOIDANCE_MAMDANI)
+        load_fll(OBSTACLE_AVOIDANCE_MAMDANI, engine="controller")
     assert err.value.line == 22 and err.value.keyword == "AlgebraicProduct"
     text = OBSTACLE_AVOIDANCE_MAMDANI.replace(
         "implication: AlgebraicProduct", "implication: Minimum"
@@ -738,7 +738,7 @@ def test_unsupported_is_a_clear_error(edits, keyword, where):
         text = text.replace(old, new, 1)
     line = text[: text.index(where)].count("\n") + 1
     with pytest.raises(FllError) as err:
-        load_fll(text)
+        load_fll(text, engine="controller")
     msg = str(err.value)
     assert err.value.line == line, msg
     assert msg.startswith(f"FLL line {line}: "), msg

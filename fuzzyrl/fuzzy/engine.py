@@ -1,0 +1,642 @@
+r"""``FuzzyEngine``: everything a fuzzylite engine computes, batched and differentiable.
+
+:class:`~fuzzyrl.fuzzy.controller.FuzzyController` is the fast, learnable core (min/product
+conjunctions, exact centroid, TSK-0). A ``FuzzyEngine`` is the general case, built by
+:func:`~fuzzyrl.fuzzy.fll.load_fll` for engines outside that core:
+
+* every fuzzylite term type (:mod:`.terms`), with heights; Linear (TSK-1) and Function
+  (:mod:`.function`) consequents;
+* rule antecedents with ``and``, ``or``, parentheses and hedges (``not very somewhat seldom
+  extremely any``), consequent hedges, rule weights, one conjunction / disjunction /
+  implication per rule block, all of fuzzylite's t-norms and s-norms (:mod:`.norms`);
+* chained engines: a condition on an *output* variable reads that output term's aggregated
+  activation degree from the rules before it (evaluated in "waves" of rules that do not read
+  what an earlier rule of the same wave concludes -- one wave unless the engine is chained);
+* per-output defuzzifiers: Centroid, Bisector, MeanOfMaximum, SmallestOfMaximum,
+  LargestOfMaximum (fuzzylite's midpoint rule on ``resolution`` points of the range: the
+  same numbers fuzzylite computes), WeightedAverage / WeightedSum of type TakagiSugeno,
+  Tsukamoto or Automatic;
+* ``lock-range`` on inputs (clamp) and outputs (clip), ``default``, and ``lock-previous``
+  as a declared buffer ``previous [O]``: a NaN output takes the last non-NaN one, along the
+  flattened batch in order (fuzzylite's vectorised semantics) and across calls.
+
+Shapes: ``x [..., I]`` -> ``[..., O]`` (leading dims flattened to ``N`` rows; the parameters
+are shared, no population dim). Sets of all ``V = I + O`` variables live in one
+``params [V, M, K]`` tensor with ``kind [V, M]`` codes and ``height [V, M]`` (:mod:`.terms`).
+NaN is returned where fuzzylite returns NaN (nothing fired and ``default: nan``); gradients stay
+finite there (safe denominators).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import torch
+from torch import Tensor, nn
+
+from . import norms, terms
+from .function import Formula, parse_formula
+
+__all__ = [
+    "TermSpec", "InputSpec", "OutputSpec", "Proposition", "RuleSpec", "BlockSpec",
+    "FuzzyEngine", "EngineError", "INTEGRAL", "WEIGHTED", "integral_defuzzify", "lock_previous",
+]  # fmt: skip
+
+INTEGRAL = ("Centroid", "Bisector", "MeanOfMaximum", "SmallestOfMaximum", "LargestOfMaximum")
+WEIGHTED = ("WeightedAverage", "WeightedSum")
+
+
+class EngineError(ValueError):
+    """An engine description fuzzyrl cannot compute (the message names the feature)."""
+
+
+# --------------------------------------------------------------------------------------------
+# Construction-time description.
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class TermSpec:
+    """One set: fuzzylite kind name, its parameters (fuzzylite's order), height, formula."""
+
+    name: str
+    kind: str
+    params: tuple[float, ...] = ()
+    height: float = 1.0
+    formula: str | None = None
+
+
+@dataclass(frozen=True)
+class InputSpec:
+    name: str
+    terms: tuple[TermSpec, ...] = ()
+    range: tuple[float, float] = (-math.inf, math.inf)
+    lock_range: bool = False
+
+
+@dataclass(frozen=True)
+class OutputSpec:
+    name: str
+    terms: tuple[TermSpec, ...] = ()
+    range: tuple[float, float] = (-math.inf, math.inf)
+    lock_range: bool = False
+    aggregation: str | None = None
+    defuzzifier: str = "Centroid"
+    resolution: int = 1000
+    """points of the midpoint rule (integral defuzzifiers)."""
+    weighted_type: str = "Automatic"
+    """TakagiSugeno, Tsukamoto or Automatic (weighted defuzzifiers)."""
+    default: float = math.nan
+    lock_previous: bool = False
+
+
+@dataclass(frozen=True)
+class Proposition:
+    """``variable is [hedges] term``: variable index in inputs + outputs (outputs follow the
+    inputs), term index (None for ``any``), hedges as written (applied right to left)."""
+
+    variable: int
+    term: int | None
+    hedges: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class RuleSpec:
+    antecedent: object
+    """a :class:`Proposition` or ``("and" | "or", left, right)``."""
+    conclusions: tuple[tuple[int, int, tuple[str, ...]], ...]
+    """(output index, term index, hedges) per conclusion."""
+    weight: float = 1.0
+
+
+@dataclass(frozen=True)
+class BlockSpec:
+    rules: tuple[RuleSpec, ...]
+    conjunction: str | None = None
+    disjunction: str | None = None
+    implication: str | None = None
+
+
+# --------------------------------------------------------------------------------------------
+# Pure functions.
+# --------------------------------------------------------------------------------------------
+
+
+def _apply_hedges(hedges: Sequence[str], x: Tensor) -> Tensor:
+    for h in reversed(hedges):
+        x = norms.hedge(h, x)
+    return x
+
+
+def integral_defuzzify(name: str, y: Tensor, grid: Tensor) -> Tensor:
+    """fuzzylite's integral defuzzifiers on the midpoint grid.
+
+    Args:
+        name: one of :data:`INTEGRAL`.
+        y: ``[..., G]`` aggregated membership at the grid points; grid: ``[G]``.
+
+    Returns:
+        ``[...]``; NaN where the set is empty (as fuzzylite).
+    """
+    nan = torch.full_like(y[..., 0], math.nan)
+    if name == "Centroid":
+        area = y.sum(-1)
+        ok = area != 0
+        return torch.where(ok, (y * grid).sum(-1) / torch.where(ok, area, torch.ones_like(area)), nan)
+    if name == "Bisector":
+        cum = torch.nan_to_num(y, nan=0.0).cumsum(-1)
+        total = cum[..., -1:]
+        ok = total[..., 0] != 0
+        dist = torch.abs(cum / torch.where(total != 0, total, torch.ones_like(total)) - 0.5)
+        hit = dist == dist.amin(-1, keepdim=True)
+        z = (hit * grid).sum(-1) / hit.sum(-1)
+        return torch.where(ok, z, nan)
+    ymax = y.amax(-1, keepdim=True)
+    hit = (y > 0) & (y == ymax)
+    any_hit = hit.any(-1)
+    if name == "MeanOfMaximum":
+        z = (hit * grid).sum(-1) / hit.sum(-1).clamp_min(1)
+    elif name == "SmallestOfMaximum":
+        z = torch.where(hit, grid, torch.full_like(y, math.inf)).amin(-1)
+    elif name == "LargestOfMaximum":
+        z = torch.where(hit, grid, torch.full_like(y, -math.inf)).amax(-1)
+    else:
+        raise ValueError(f"integral defuzzifier {name!r} is not one of {', '.join(INTEGRAL)}")
+    return torch.where(any_hit, z, nan)
+
+
+def lock_previous(values: Tensor, previous: Tensor) -> Tensor:
+    """fuzzylite's lock-previous: each NaN takes the last non-NaN value before it.
+
+    Args:
+        values: ``[N, O]`` outputs in row order; previous: ``[O]`` the value before row 0.
+
+    Returns:
+        ``[N, O]`` (rows before the first non-NaN take ``previous``).
+    """
+    n = values.shape[0]
+    idx = torch.arange(n, device=values.device).unsqueeze(-1).expand_as(values)
+    idx = torch.where(torch.isnan(values), torch.full_like(idx, -1), idx)
+    last = torch.cummax(idx, dim=0).values
+    filled = torch.gather(values, 0, last.clamp_min(0))
+    return torch.where(last >= 0, filled, previous.to(values.dtype).expand_as(values))
+
+
+# --------------------------------------------------------------------------------------------
+# The module.
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class _Program:
+    """The antecedents of all rules compiled for level-by-level evaluation."""
+
+    atoms: list[Proposition] = field(default_factory=list)
+    levels: list[list[tuple[str, str, int, int]]] = field(default_factory=list)
+    roots: list[int] = field(default_factory=list)
+
+
+class FuzzyEngine(nn.Module):
+    """A general fuzzylite engine as an ``nn.Module`` (module doc).
+
+    Args:
+        inputs, outputs: variable descriptions (:class:`InputSpec`, :class:`OutputSpec`).
+        blocks: rule blocks in order (:class:`BlockSpec`).
+        learnable: make the set parameters ``params`` an ``nn.Parameter`` (stored as given,
+            not through a constrained transform: keep widths positive yourself).
+        dtype: parameter dtype (``torch.float64`` matches fuzzylite to rounding).
+
+    ``forward(x: [..., I]) -> [..., O]``.
+    """
+
+    def __init__(
+        self,
+        inputs: Sequence[InputSpec],
+        outputs: Sequence[OutputSpec],
+        blocks: Sequence[BlockSpec],
+        *,
+        learnable: bool = False,
+        dtype: torch.dtype = torch.float32,
+    ):
+        super().__init__()
+        self.inputs, self.outputs, self.blocks = list(inputs), list(outputs), list(blocks)
+        if not self.inputs or not self.outputs:
+            raise EngineError("an engine needs at least one input and one output variable")
+        n_in = len(self.inputs)
+        variables = [*self.inputs, *self.outputs]
+        m = max(1, max(len(v.terms) for v in variables))
+        k = 4
+        for v in variables:
+            for t in v.terms:
+                k = max(k, len(t.params))
+        params = torch.zeros(len(variables), m, k, dtype=torch.float64)
+        kind = torch.full((len(variables), m), -1, dtype=torch.long)
+        height = torch.zeros(len(variables), m, dtype=torch.float64)
+        self._formulas: dict[tuple[int, int], Formula] = {}
+        for i, v in enumerate(variables):
+            for j, t in enumerate(v.terms):
+                if t.kind not in terms.KINDS:
+                    raise EngineError(f"term '{t.name}': kind {t.kind!r} is not one of {', '.join(terms.KINDS)}")
+                vals = list(t.params)
+                if t.kind == "Discrete":  # pad by repeating the last point
+                    while len(vals) < k:
+                        vals += vals[-2:]
+                params[i, j, : len(vals)] = torch.tensor(vals, dtype=torch.float64)
+                kind[i, j] = terms.kind_code(t.kind)
+                height[i, j] = t.height
+                if t.kind == "Function":
+                    self._formulas[(i, j)] = parse_formula(t.formula or "")
+                if t.kind == "Linear" and len(t.params) not in (n_in, n_in + 1):
+                    raise EngineError(
+                        f"term '{t.name}' (Linear): expected {n_in} coefficients (+1 constant), got {len(t.params)}"
+                    )
+        params = params.to(dtype)
+        if learnable:
+            self.params = nn.Parameter(params)
+        else:
+            self.register_buffer("params", params)
+        self.register_buffer("kind", kind)
+        self.register_buffer("height", height.to(dtype))
+        ranges = torch.tensor([list(v.range) for v in variables], dtype=dtype)
+        self.register_buffer("ranges", ranges)
+        self.register_buffer("previous", torch.full((len(self.outputs),), math.nan, dtype=dtype))
+        self._compile()
+
+    # ---------------------------------------------------------------------------------------
+    @property
+    def num_inputs(self) -> int:
+        return len(self.inputs)
+
+    @property
+    def num_outputs(self) -> int:
+        return len(self.outputs)
+
+    @property
+    def num_rules(self) -> int:
+        return len(self._rule_weights)
+
+    def reset(self) -> None:
+        """Forget the lock-previous state (fuzzylite's ``restart``)."""
+        self.previous.fill_(math.nan)
+
+    def _compile(self) -> None:
+        n_in = self.num_inputs
+        prog = _Program()
+        atom_id: dict[Proposition, int] = {}
+        nodes: list[tuple[int, str, str, int, int]] = []  # (level, op, norm, left, right) by temp id
+
+        def visit(node, block: BlockSpec) -> tuple[str, int, int]:  # -> (kind, id, level)
+            if isinstance(node, Proposition):
+                if node.term is None and (not node.hedges or node.hedges[-1] != "any"):
+                    raise EngineError("a proposition without a term needs the hedge 'any'")
+                if node.variable >= n_in and node.term is not None:
+                    o = node.variable - n_in
+                    if not self.outputs[o].terms:
+                        raise EngineError(f"output '{self.outputs[o].name}' has no terms")
+                if node not in atom_id:
+                    atom_id[node] = len(prog.atoms)
+                    prog.atoms.append(node)
+                return ("atom", atom_id[node], 0)
+            op, left, right = node
+            norm = block.conjunction if op == "and" else block.disjunction
+            if norm is None:
+                which = "conjunction" if op == "and" else "disjunction"
+                raise EngineError(f"a rule uses '{op}' but its block has '{which}: none'")
+            lk, li, ll = visit(left, block)
+            rk, ri, rl = visit(right, block)
+            level = max(ll, rl) + 1
+            nodes.append((level, op, norm, (lk, li), (rk, ri)))
+            return ("node", len(nodes) - 1, level)
+
+        roots: list[tuple[str, int]] = []
+        weights, rule_block = [], []
+        conclusions: list[tuple[int, int, int, tuple[str, ...]]] = []  # (rule, output, term, hedges)
+        implications: list[str | None] = []
+        for b, block in enumerate(self.blocks):
+            for rule in block.rules:
+                kind_, idx, _ = visit(rule.antecedent, block)
+                r = len(roots)
+                roots.append((kind_, idx))
+                weights.append(rule.weight)
+                rule_block.append(b)
+                for o, t, hs in rule.conclusions:
+                    conclusions.append((r, o, t, tuple(hs)))
+                    implications.append(block.implication)
+        if not roots:
+            raise EngineError("no rules")
+        # number the nodes level by level: atoms first, then each level's nodes
+        order = sorted(range(len(nodes)), key=lambda j: nodes[j][0])
+        a = len(prog.atoms)
+        new_id = {j: a + pos for pos, j in enumerate(order)}
+
+        def ref(x):
+            return x[1] if x[0] == "atom" else new_id[x[1]]
+
+        for j in order:
+            level, op, norm, left, right = nodes[j]
+            while len(prog.levels) < level:
+                prog.levels.append([])
+            prog.levels[level - 1].append((op, norm, ref(left), ref(right)))
+        prog.roots = [ref(x) for x in roots]
+        self._program = prog
+        self._rule_weights = weights
+        self._conclusions = conclusions
+        self.register_buffer("rule_weights", torch.tensor(weights, dtype=self.params.dtype))
+        # groups: (output, term) pairs concluded, with the conclusions that feed each
+        groups: dict[tuple[int, int], list[int]] = {}
+        for c, (_, o, t, _) in enumerate(conclusions):
+            groups.setdefault((o, t), []).append(c)
+        self._groups = list(groups)
+        width = max(len(v) for v in groups.values())
+        table = [g + [len(conclusions)] * (width - len(g)) for g in groups.values()]
+        self.register_buffer("_group_table", torch.tensor(table, dtype=torch.long))
+        # waves: cut where a rule reads an output term concluded earlier in the same wave
+        waves, concluded = [0], set()
+        for r in range(len(roots)):
+            reads = self._reads(r)
+            if reads & concluded:
+                waves.append(r)
+                concluded = set()
+            concluded |= {(o, t) for (rr, o, t, _) in conclusions if rr == r}
+        waves.append(len(roots))
+        self._waves = [(waves[w], waves[w + 1]) for w in range(len(waves) - 1)]
+        # per output: implication (integral) and weighted type; checks
+        self._out_conclusions: list[list[int]] = [[] for _ in self.outputs]
+        for c, (_, o, _, _) in enumerate(conclusions):
+            self._out_conclusions[o].append(c)
+        self._weighted_type: list[str] = []
+        for o, out in enumerate(self.outputs):
+            v = n_in + o
+            used = {t for (_, oo, t, _) in conclusions if oo == o}
+            kinds = {out.terms[t].kind for t in used}
+            if out.defuzzifier in INTEGRAL:
+                imps = {implications[c] for c in self._out_conclusions[o]}
+                if None in imps:
+                    raise EngineError(f"output '{out.name}': {out.defuzzifier} needs an implication (the block has 'implication: none')")
+                if len(imps) > 1:
+                    raise EngineError(f"output '{out.name}': rule blocks with different implications ({sorted(imps)}) conclude it")
+                bad = kinds & {"Linear"}
+                if bad:
+                    raise EngineError(f"output '{out.name}': {out.defuzzifier} over a Linear term is not defined")
+                for t in used:
+                    f = self._formulas.get((v, t))
+                    if f is not None and f.names - {"x"}:
+                        raise EngineError(
+                            f"output '{out.name}': Function term '{out.terms[t].name}' of an integral "
+                            f"defuzzifier may only use x, got {sorted(f.names)}"
+                        )
+                if out.aggregation is None:
+                    raise EngineError(f"output '{out.name}': {out.defuzzifier} needs an aggregation")
+                if not all(math.isfinite(r) for r in out.range):
+                    raise EngineError(f"output '{out.name}': {out.defuzzifier} needs a finite range")
+                self._weighted_type.append("")
+            elif out.defuzzifier in WEIGHTED:
+                wt = out.weighted_type
+                if wt == "Automatic":
+                    types = set()
+                    for kd in kinds:
+                        if kd in ("Constant", "Linear", "Function"):
+                            types.add("TakagiSugeno")
+                        elif kd in terms.MONOTONIC:
+                            types.add("Tsukamoto")
+                        else:
+                            types.add("Automatic")
+                    if len(types) > 1:
+                        raise EngineError(
+                            f"output '{out.name}': WeightedAverage cannot infer one type from terms {sorted(kinds)}"
+                        )
+                    wt = types.pop() if types else "Automatic"
+                if wt == "Tsukamoto":
+                    bad = kinds - set(terms.MONOTONIC)
+                    if bad:
+                        raise EngineError(f"output '{out.name}': Tsukamoto needs monotonic terms, got {sorted(bad)}")
+                self._weighted_type.append(wt)
+                names = {v_.name: q for q, v_ in enumerate([*self.inputs, *self.outputs])}
+                for t in used:
+                    f = self._formulas.get((v, t))
+                    if f is None:
+                        continue
+                    for nm in f.names - {"x"}:
+                        q = names.get(nm)
+                        if q is None:
+                            raise EngineError(f"Function term '{out.terms[t].name}': unknown variable {nm!r}")
+                        if q >= n_in and q - n_in >= o:
+                            raise EngineError(
+                                f"Function term '{out.terms[t].name}' of output '{out.name}' reads output "
+                                f"'{nm}', which is defuzzified after it (only earlier outputs can be read)"
+                            )
+            else:
+                raise EngineError(f"output '{out.name}': defuzzifier {out.defuzzifier!r} is not one of "
+                                  f"{', '.join(INTEGRAL + WEIGHTED)}")  # fmt: skip
+        for i, inp in enumerate(self.inputs):
+            for j, t in enumerate(inp.terms):
+                if t.kind == "Linear":
+                    raise EngineError(f"input '{inp.name}': a Linear term is a consequent, not an input set")
+                f = self._formulas.get((i, j))
+                if f is not None:
+                    known = {v.name for v in self.inputs} | {"x"}
+                    if f.names - known:
+                        raise EngineError(f"input '{inp.name}': Function term '{t.name}' may only read x and inputs")
+        for a in prog.atoms:
+            if a.variable < n_in and a.term is not None and self.kind[a.variable, a.term] == terms.kind_code("Linear"):
+                raise EngineError("a condition on a Linear term")
+
+    def _reads(self, r: int) -> set[tuple[int, int]]:
+        """(output, term) pairs that rule ``r``'s antecedent reads."""
+        prog, n_in = self._program, self.num_inputs
+        out, stack = set(), [prog.roots[r]]
+        a = len(prog.atoms)
+        flat = [node for level in prog.levels for node in level]
+        while stack:
+            j = stack.pop()
+            if j < a:
+                p = prog.atoms[j]
+                if p.variable >= n_in and p.term is not None:
+                    out.add((p.variable - n_in, p.term))
+            else:
+                _, _, left, right = flat[j - a]
+                stack += [left, right]
+        return out
+
+    # ---------------------------------------------------------------------------------------
+    def _input_memberships(self, x: Tensor) -> Tensor:
+        """``x [N, I]`` -> ``[N, I, M]`` (Function input sets from their formulas)."""
+        n_in = self.num_inputs
+        mu = terms.evaluate(x, self.params[:n_in], self.kind[:n_in], self.height[:n_in])
+        for (i, j), f in self._formulas.items():
+            if i < n_in:
+                env = {v.name: x[:, q] for q, v in enumerate(self.inputs)}
+                env["x"] = x[:, i]
+                val = f(env).expand(x.shape[0]).to(mu.dtype)
+                mask = torch.zeros(mu.shape[1:], dtype=torch.bool, device=x.device)
+                mask[i, j] = True
+                mu = torch.where(mask, val[:, None, None], mu)
+        return mu
+
+    def _group_degrees(self, d: Tensor) -> Tensor:
+        """``d [N, C]`` conclusion degrees -> ``[N, G]`` per concluded (output, term), folded with
+        the output's aggregation (UnboundedSum where it has none, as fuzzylite)."""
+        padded = torch.cat([d, torch.zeros_like(d[:, :1])], -1)
+        picked = padded[:, self._group_table]  # [N, G, L]
+        outs = [self.outputs[o] for o, _ in self._groups]
+        names = [o.aggregation or "UnboundedSum" for o in outs]
+        res = torch.zeros(d.shape[0], len(self._groups), dtype=d.dtype, device=d.device)
+        for name in sorted(set(names)):
+            mask = torch.tensor([n == name for n in names], device=d.device)
+            res = torch.where(mask, norms.snorm_reduce(name, picked, -1), res)
+        return res
+
+    def _firing(self, mu: Tensor) -> Tensor:
+        """Conclusion degrees ``[N, C]`` from input memberships ``[N, I, M]``."""
+        prog, n_in = self._program, self.num_inputs
+        n = mu.shape[0]
+        n_c = len(self._conclusions)
+        d = torch.zeros(n, n_c, dtype=mu.dtype, device=mu.device)
+        group_index = {g: q for q, g in enumerate(self._groups)}
+        roots = torch.tensor(prog.roots, device=mu.device)
+        for start, stop in self._waves:
+            groups = self._group_degrees(d) if len(self._waves) > 1 or start > 0 else None
+            cols = []
+            for p in prog.atoms:
+                if p.term is None:
+                    v = torch.full((n,), math.nan, dtype=mu.dtype, device=mu.device)
+                elif p.variable < n_in:
+                    v = mu[:, p.variable, p.term]
+                else:
+                    q = group_index.get((p.variable - n_in, p.term))
+                    v = groups[:, q] if (q is not None and groups is not None) else torch.zeros(n, dtype=mu.dtype, device=mu.device)
+                cols.append(_apply_hedges(p.hedges, v))
+            table = torch.stack(cols, -1)
+            for level in prog.levels:
+                left = table[:, [t[2] for t in level]]
+                right = table[:, [t[3] for t in level]]
+                out = torch.zeros_like(left)
+                combos = sorted({(op, nm) for op, nm, _, _ in level})
+                for op, nm in combos:
+                    mask = torch.tensor([(t[0], t[1]) == (op, nm) for t in level], device=mu.device)
+                    val = norms.tnorm(nm, left, right) if op == "and" else norms.snorm(nm, left, right)
+                    out = torch.where(mask, val, out)
+                table = torch.cat([table, out], -1)
+            w = table[:, roots] * self.rule_weights  # [N, R]
+            new = torch.stack(
+                [_apply_hedges(hs, w[:, r]) for (r, _, _, hs) in self._conclusions], -1
+            )
+            in_wave = torch.tensor([start <= r < stop for (r, _, _, _) in self._conclusions], device=mu.device)
+            d = torch.where(in_wave, new, d)
+        return d
+
+    def _integral(self, o: int, d: Tensor) -> Tensor:
+        out = self.outputs[o]
+        v = self.num_inputs + o
+        lo, hi = out.range
+        res = int(out.resolution)
+        grid = lo + (torch.arange(res, dtype=d.dtype, device=d.device) + 0.5) * ((hi - lo) / res)
+        mu = terms.evaluate(grid[:, None], self.params[v : v + 1], self.kind[v : v + 1], self.height[v : v + 1])[:, 0]
+        for (vv, j), f in self._formulas.items():
+            if vv == v:
+                col = f({"x": grid}).expand(res).to(mu.dtype)
+                mu = torch.where(torch.arange(mu.shape[-1], device=d.device) == j, col[:, None], mu)
+        mu = mu.T  # [M, G]
+        cs = self._out_conclusions[o]
+        imp = next(self.blocks[self._block_of(self._conclusions[c][0])].implication for c in cs) if cs else "Minimum"
+        if not cs:
+            return torch.full((d.shape[0],), math.nan, dtype=d.dtype, device=d.device)
+        agg = out.aggregation
+        if agg == "Maximum":
+            # t-norms are monotone, so max_c T(d_c, mu_k) = T(max_{c -> k} d_c, mu_k): group first
+            q = [g for g, (oo, _) in enumerate(self._groups) if oo == o]
+            h = self._group_degrees(d)[:, q]  # [N, K']
+            sets = mu[[self._groups[g][1] for g in q]]  # [K', G]
+            y = norms.tnorm(imp, h[:, :, None], sets).amax(1)
+        else:
+            t_idx = [self._conclusions[c][2] for c in cs]
+            y = norms.snorm_reduce(agg, norms.tnorm(imp, d[:, cs, None], mu[t_idx]), 1)
+        return integral_defuzzify(out.defuzzifier, y, grid)
+
+    def _block_of(self, r: int) -> int:
+        count = 0
+        for b, block in enumerate(self.blocks):
+            count += len(block.rules)
+            if r < count:
+                return b
+        raise IndexError(r)
+
+    def _weighted(self, o: int, d: Tensor, env: dict[str, Tensor]) -> Tensor:
+        out = self.outputs[o]
+        v = self.num_inputs + o
+        q = [g for g, (oo, _) in enumerate(self._groups) if oo == o]
+        n = d.shape[0]
+        if not q:
+            return torch.full((n,), math.nan, dtype=d.dtype, device=d.device)
+        g = self._group_degrees(d)[:, q]  # [N, K']
+        t_idx = [self._groups[gg][1] for gg in q]
+        p = self.params[v, t_idx]  # [K', K]
+        kd = self.kind[v, t_idx]
+        h = self.height[v, t_idx]
+        wt = self._weighted_type[o]
+        if wt == "Tsukamoto":
+            z = terms.tsukamoto(g, p, kd, h)
+        else:
+            z = terms.evaluate(g, p[:, None, :], kd[:, None], h[:, None])[..., 0]  # term.membership(w)
+            lin = kd == terms.kind_code("Linear")
+            if bool(lin.any()):
+                x = env["__inputs__"]  # [N, I]
+                n_in = self.num_inputs
+                zl = x @ p[:, :n_in].T + p[:, n_in]  # missing constant is a zero pad
+                z = torch.where(lin, zl, z)
+            for col, t in enumerate(t_idx):
+                f = self._formulas.get((v, t))
+                if f is not None:
+                    val = f({**env, "x": g[:, col]}).expand(n).to(z.dtype)
+                    z = torch.where(torch.arange(len(t_idx), device=d.device) == col, val[:, None], z)
+        den = g.sum(-1)
+        ok = den != 0
+        safe = torch.where(ok, den, torch.ones_like(den))
+        val = (g * z).sum(-1) / safe
+        if out.defuzzifier == "WeightedSum":
+            val = val * den
+        return torch.where(ok, val, torch.full_like(val, math.nan))
+
+    def forward(self, x: Tensor, *, update_state: bool = True) -> Tensor:
+        """``x: [..., I] -> [..., O]`` (leading dims flattened in row order for lock-previous).
+
+        ``update_state``: store the last row's outputs in ``previous`` (lock-previous outputs).
+        """
+        if x.shape[-1] != self.num_inputs:
+            raise ValueError(f"input must be [..., I={self.num_inputs}], got {tuple(x.shape)}")
+        lead = x.shape[:-1]
+        x = x.reshape(-1, self.num_inputs).to(self.params.dtype)
+        n_in = self.num_inputs
+        lock = torch.tensor([v.lock_range for v in self.inputs], device=x.device)
+        if bool(lock.any()):
+            clipped = torch.minimum(torch.maximum(x, self.ranges[:n_in, 0]), self.ranges[:n_in, 1])
+            x = torch.where(lock & ~torch.isnan(x), clipped, x)
+        mu = self._input_memberships(x)
+        d = self._firing(mu)
+        env = {v.name: x[:, i] for i, v in enumerate(self.inputs)}
+        env["__inputs__"] = x
+        values = []
+        for o, out in enumerate(self.outputs):
+            y = self._integral(o, d) if out.defuzzifier in INTEGRAL else self._weighted(o, d, env)
+            if out.lock_previous:
+                y = lock_previous(y[:, None], self.previous[o : o + 1])[:, 0]
+            if not math.isnan(out.default):
+                y = torch.where(torch.isnan(y), torch.full_like(y, out.default), y)
+            if out.lock_range:
+                lo, hi = out.range
+                y = torch.where(torch.isnan(y), y, y.clamp(lo, hi))
+            env[out.name] = y
+            values.append(y)
+        y = torch.stack(values, -1)
+        if update_state and y.shape[0] > 0:
+            with torch.no_grad():
+                self.previous.copy_(y[-1].detach())
+        return y.reshape(*lead, self.num_outputs)
+
+    def extra_repr(self) -> str:
+        return (
+            f"inputs={[v.name for v in self.inputs]}, outputs={[v.name for v in self.outputs]}, "
+            f"rules={self.num_rules}, waves={len(self._waves)}"
+        )
