@@ -111,12 +111,14 @@ class PresenceSchedule:
             if p.mode == "always" and p.budget_steps > 0:
                 self.present = self.budget_left() > 0
             return self.present
-        self.left = (self.left - self.present.long()).clamp_min(0)
-        self.present = self.present & (self.left > 0)
+        was = self.present
+        self.left = (self.left - was.long()).clamp_min(0)
+        self.present = was & (self.left > 0)
         call = request.clone()
         if error is not None and p.correct_threshold > 0:
             call |= error
-        self.waiting = torch.where(call & ~self.present, self.waiting + 1, torch.zeros_like(self.waiting))
+        # only steps the teacher missed count toward calling it
+        self.waiting = torch.where(call & ~was, self.waiting + 1, torch.zeros_like(self.waiting))
         room = self.budget_left()
         start = ~self.present & (self.waiting >= max(p.request_delay, 1)) & (room > 0) & (p.demo_steps > 0)
         self.left = torch.where(start, torch.minimum(room, torch.full_like(room, p.demo_steps)), self.left)
