@@ -11,6 +11,14 @@ MODULES = [
     "fuzzy.fll",
     "config",
     "rng",
+    "ga",
+    "td",
+    "gp.functional",
+    "gp.hyperparameters",
+    "gp.sogp",
+    "gp.exact",
+    "gp.fit",
+    "art.module",
 ]
 
 
