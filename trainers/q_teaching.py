@@ -267,6 +267,7 @@ def train(config: Config, run: RunDir) -> dict:
     from fuzzyrl.rng import KeyedRNG
 
     P, B, nplay = config.learners, config.trials_per_play, len(PLAYS)
+    lesson_files = read_lessons(config.lessons, config) if config.lessons else None  # before touching the run
     learner = TabularQ.from_params(P, S, A, config.learner, dtype=torch.float32, device=config.device)
     members = torch.arange(P)
     E = nplay * B  # autonomous episodes (and trials per demonstration block)
@@ -285,7 +286,6 @@ def train(config: Config, run: RunDir) -> dict:
         run.metrics().truncate(lambda row: int(row["unit"]) <= unit)
         print(f"resumed after unit {unit}")
     metrics = run.metrics()
-    lesson_files = read_lessons(config.lessons, config) if config.lessons else None
     units = 3 + E
     bar = tqdm(total=units, initial=unit, desc="P2 protocol", unit="unit", mininterval=2.0)
 
@@ -377,18 +377,24 @@ def _ms(x: torch.Tensor) -> dict:
     return {"mean": float(x.mean()), "sd": float(x.std()) if x.numel() > 1 else 0.0, "n": x.numel()}
 
 
-def _overtaken_states(rec: dict, nplay: int) -> list[int]:
-    """States whose greedy choice after teaching differs at the end for the most learners
-    (visited states first: their taught Q is non-zero)."""
+def _overtaken(rec: dict, nplay: int) -> torch.Tensor:
+    """``[P, S]`` bool: the greedy choice after teaching was a taught one (its Q > 0) and another
+    behaviour is greedy at the end (P2 fig 13: CB overtaken by DB / FB)."""
     taught, final = rec["q_hist"][nplay - 1], rec["q_hist"][-1]
-    changed = (greedy(taught) != greedy(final)).sum(0).double()  # [S]
-    visited = (taught.abs().sum(-1) > 0).sum(0).double()
-    return torch.argsort(changed * 1000 + visited, descending=True)[:2].tolist()
+    return (taught.amax(-1) > 0) & (greedy(taught) != greedy(final))
+
+
+def _overtaken_states(rec: dict, nplay: int) -> list[int]:
+    """The two states where a taught choice was overtaken for the most learners (ties: where the
+    greedy choice changed for the most learners)."""
+    taught, final = rec["q_hist"][nplay - 1], rec["q_hist"][-1]
+    score = _overtaken(rec, nplay).sum(0).double() * 1000 + (greedy(taught) != greedy(final)).sum(0)
+    return torch.argsort(score, descending=True, stable=True)[:2].tolist()
 
 
 def summarize(config: Config, rec: dict) -> dict:
     P, B, nplay = config.learners, config.trials_per_play, len(PLAYS)
-    out = {"learners": P, "teaching": config.teaching, "lam": config.learner.lam, "lessons": config.lessons or "scripted"}
+    out = {"learners": P, "teaching": config.teaching, "lam": config.learner.lam, "lessons": (config.lessons or "scripted") if config.teaching else "none"}
     fail = lambda ph: ~rec[f"{ph}_scored"] | (rec[f"{ph}_steps"] > config.fail_steps)  # noqa: E731
     for ph in ("before", "after"):
         per_play = {}
@@ -414,6 +420,9 @@ def summarize(config: Config, rec: dict) -> dict:
     }
     out["lessons_scored"] = float(rec["lesson_scored"].float().mean()) if config.teaching else None
     out["q_states"] = list(config.q_states) or _overtaken_states(rec, nplay)
+    over = _overtaken(rec, nplay)
+    out["taught_choice_overtaken"] = {"learner_states": int(over.sum()), "learners": int(over.any(1).sum()),
+                                      "per_state": over.sum(0).tolist()}
     taught, final = greedy(rec["q_hist"][nplay - 1]), greedy(rec["q_hist"][-1])
     out["policy"] = {"after_teaching_learner0": [NAMES[a] for a in taught[0].tolist()],
                      "final_learner0": [NAMES[a] for a in final[0].tolist()],
@@ -450,6 +459,9 @@ def results_table(config: Config, summary: dict) -> str:
               f"{sum(on['reward_per_episode'][:5]) / 5:.2f} / {sum(on['reward_per_episode'][-5:]) / 5:.2f}; policy changes "
               f"per episode, first / last round: {sum(on['policy_changes_per_episode'][:5]) / 5:.2f} / "
               f"{sum(on['policy_changes_per_episode'][-5:]) / 5:.2f}", "",
+              f"taught greedy choices overtaken during phase 3 (fig 13): {summary['taught_choice_overtaken']['learner_states']} "
+              f"(learner, state) pairs, in {summary['taught_choice_overtaken']['learners']} of {summary['learners']} learners; "
+              f"plotted states {summary['q_states']}", "",
               "greedy policy by feature state 0..15 (p1 p2 p3 p4 bits), majority of learners at the end: "
               + " ".join(summary["policy"]["final_majority"]), ""]
     return "\n".join(lines)
@@ -466,7 +478,10 @@ def plot_results(run: RunDir, config: Config, rec: dict, summary: dict) -> None:
     r = torch.cat([rec["online_reward"], after], 1)
     m, sd = r.mean(0), r.std(0) if P > 1 else torch.zeros(2 * E)
     x = list(range(1, 2 * E + 1))
-    save_curves(run.plot_path("p2_fig11_reward.png"), {"mean reward per episode": (x, m.tolist())}, "episode (1-30 phase 3, 31-60 phase 4)",
+    rm = m.view(-1, nplay).mean(1)  # per round of play1..play5
+    xr = [nplay * k + (nplay + 1) / 2 for k in range(rm.numel())]
+    save_curves(run.plot_path("p2_fig11_reward.png"), {"mean reward per episode": (x, m.tolist()),
+                "mean per round of 5 plays": (xr, rm.tolist())}, f"episode (1-{E} phase 3, {E + 1}-{2 * E} phase 4)",
                 "reward", "P2 fig 11", band={"mean reward per episode": ((m - sd).tolist(), (m + sd).tolist())})
     save_curves(run.plot_path("p2_fig12_policy_changes.png"), {"greedy actions changed": (
         list(range(1, E + 1)), rec["policy_changes"].float().mean(0).tolist())}, "phase 3 episode", "states (mean over learners)",
@@ -605,7 +620,7 @@ def teach_main(argv: list[str] | None = None, stdin=None, stdout=None) -> int:
     ap.add_argument("--force", action="store_true", help="overwrite OUT if it exists")
     ap.add_argument("overrides", nargs="*", help="key=value config overrides (seed=3, noise=false, ...)")
     try:
-        args = ap.parse_args(argv)
+        args = ap.parse_intermixed_args(argv)
         config = load_config(Config, args.config, args.overrides)
     except (SystemExit, ConfigError) as err:
         if isinstance(err, ConfigError):
