@@ -15,6 +15,8 @@ so padding with 0 is free.
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import Tensor
 
@@ -33,6 +35,12 @@ HEDGES = ("any", "not", "very", "somewhat", "seldom", "extremely")
 
 def _safe(den: Tensor) -> Tensor:
     return torch.where(den == 0, torch.ones_like(den), den)
+
+
+def _sqrt0(v: Tensor) -> Tensor:
+    """sqrt with a finite (zero) gradient at 0, where the true one is infinite."""
+    pos = v > 0
+    return torch.where(pos, torch.sqrt(torch.where(pos, v, torch.ones_like(v))), torch.where(v == 0, v, torch.full_like(v, math.nan).detach()))
 
 
 def tnorm(name: str, a: Tensor, b: Tensor) -> Tensor:
@@ -69,7 +77,9 @@ def snorm(name: str, a: Tensor, b: Tensor) -> Tensor:
         return (a + b) / (1.0 + a * b)
     if name == "HamacherSum":
         p = a * b
-        return torch.where(p != 1.0, (a + b - 2.0 * p) / _safe(1.0 - p), torch.ones_like(p))
+        # ill-conditioned as ab -> 1: rounding can overshoot 1 (then 2 on the next fold); clamp
+        s = ((a + b - 2.0 * p) / _safe(1.0 - p)).clamp(0.0, 1.0)
+        return torch.where(p != 1.0, s, torch.ones_like(p))
     if name == "NilpotentMaximum":
         return torch.where(a + b < 1.0, torch.maximum(a, b), torch.ones_like(a * b))
     if name == "NormalizedSum":
@@ -108,9 +118,9 @@ def hedge(name: str, x: Tensor) -> Tensor:
     if name == "very":
         return x * x
     if name == "somewhat":
-        return torch.sqrt(x)
+        return _sqrt0(x)
     if name == "extremely":
         return torch.where(x <= 0.5, 2 * x * x, 1 - 2 * (1 - x) * (1 - x))
     if name == "seldom":
-        return torch.where(x <= 0.5, torch.sqrt(0.5 * x), 1 - torch.sqrt(0.5 * (1 - x)))
+        return torch.where(x <= 0.5, _sqrt0(0.5 * x), 1 - _sqrt0(0.5 * (1 - x)))
     raise ValueError(f"hedge {name!r} is not one of {', '.join(HEDGES)}")

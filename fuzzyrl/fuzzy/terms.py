@@ -246,15 +246,24 @@ def evaluate(x: Tensor, params: Tensor, kind: Tensor, height: Tensor) -> Tensor:
     xe = x.unsqueeze(-1)
     shape = torch.broadcast_shapes(xe.shape, params.shape[:-1])
     mu = torch.zeros(shape, dtype=params.dtype, device=params.device)
+    benign = torch.arange(1, params.shape[-1] + 1, dtype=params.dtype, device=params.device)
+    constant = torch.zeros_like(mu, dtype=torch.bool)
     for code in torch.unique(kind).tolist():
         if code < 0:
             continue
         name = KINDS[code]
         if name in ("Linear", "Function"):
             continue  # consequent-only: evaluated by the engine
-        mu = torch.where(kind == code, _shape(name, xe, params), mu)
+        mine = kind == code
+        # other kinds' (and padding) parameters replaced by a benign set, so no branch of
+        # this kind's formula sees a zero width: gradients stay finite everywhere
+        p = torch.where(mine.unsqueeze(-1), params, benign)
+        mu = torch.where(mine, _shape(name, xe, p), mu)
+        if name == "Constant":
+            constant = constant | mine
     mu = mu * height
-    return torch.where(torch.isnan(xe), torch.full_like(mu, math.nan), mu)
+    nan = torch.isnan(xe) & ~constant  # fuzzylite: a Constant ignores x, NaN included
+    return torch.where(nan, torch.full_like(mu, math.nan), mu)
 
 
 def tsukamoto(y: Tensor, params: Tensor, kind: Tensor, height: Tensor) -> Tensor:
@@ -296,5 +305,5 @@ def tsukamoto(y: Tensor, params: Tensor, kind: Tensor, height: Tensor) -> Tensor
             z = c + sign * torch.sqrt(r * r - torch.square(y * r / h))
         else:
             continue
-        out = torch.where(kind == code, z, out)
+        out = torch.where(kind == code, z, out)  # (degrees 0 or 1 give fuzzylite's +-inf / nan)
     return out
