@@ -98,9 +98,9 @@ def _infer(
     use_min = ip[_H_MIN]
     ant = ip[_H_ANT]
     rw = ip[_H_RW]
-    total = 0.0  # a dynamic (mutable) Warp variable
+    total = float(0.0)  # a dynamic (mutable) Warp variable
     for r in range(n_rules):
-        s = 1.0  # a dynamic (mutable) Warp variable
+        s = float(1.0)  # a dynamic (mutable) Warp variable
         for i in range(n_in):
             j = ip[ant + r * n_in + i]
             if j >= 0:
@@ -118,7 +118,7 @@ def _infer(
     if mode == 0:
         y = fb + ip[_H_Y]
         for o in range(n_out):
-            num = 0.0  # a dynamic (mutable) Warp variable
+            num = float(0.0)  # a dynamic (mutable) Warp variable
             for r in range(n_rules):
                 num += scratch[s_w + r] * fp[y + r * n_out + o]
             out[tid * n_out + o] = wp.where(total > 0.0, num / wp.where(total > 0.0, total, 1.0), fp[dflt + o])
@@ -127,7 +127,7 @@ def _infer(
     table = ib + ip[_H_TABLE]
     for o in range(n_out):
         for kk in range(n_terms):
-            best = 0.0  # a dynamic (mutable) Warp variable
+            best = float(0.0)  # a dynamic (mutable) Warp variable
             for sl in range(n_slots):
                 r = ip[table + (o * n_terms + kk) * n_slots + sl]
                 if r >= 0:
@@ -140,8 +140,8 @@ def _infer(
     n_plan = n_out * n_int * n_lines
     val = fb + ip[_H_VAL]
     for o in range(n_out):
-        num = 0.0  # a dynamic (mutable) Warp variable
-        den = 0.0  # a dynamic (mutable) Warp variable
+        num = float(0.0)  # a dynamic (mutable) Warp variable
+        den = float(0.0)  # a dynamic (mutable) Warp variable
         if mode == 1:
             for kk in range(n_terms):
                 hk = scratch[s_h + o * n_terms + kk]
@@ -149,7 +149,7 @@ def _infer(
                 den += hk
         else:
             for j in range(n_int):
-                run = 0.0  # a dynamic (mutable) Warp variable
+                run = float(0.0)  # a dynamic (mutable) Warp variable
                 for l in range(n_lines):
                     q = (o * n_int + j) * n_lines + l
                     hk = scratch[s_h + o * n_terms + ip[order + q]]
