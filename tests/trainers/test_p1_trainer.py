@@ -42,7 +42,11 @@ def test_train_writes_a_complete_run(trained):
         assert list(run.glob(pattern)), pattern
     res = json.loads((run / "results.json").read_text())
     assert res["learners_total"] == 3 and res["steps"] == 600
-    assert 0.0 <= res["evaluation"]["configs/maps/p1_right_turn.json"]["success_rate"] <= 1.0
+    ev = res["evaluation"]["configs/maps/p1_right_turn.json"]
+    # no learner escaped in 600 steps, so all three are evaluated, from 2 starts each
+    assert res["success_rate"] == 0.0 and ev["learner_ids"] == [0, 1, 2] and ev["runs"] == 6
+    # half-learned rule bases crash in the turn (fixed seeds; measured): no run succeeds
+    assert ev["collision_rate"] == 1.0 and ev["success_rate"] == 0.0
     rows = (run / "metrics.csv").read_text().splitlines()
     assert rows[0].startswith("step,") and len(rows) >= 2
 
