@@ -151,13 +151,148 @@ def simpful_system():
 
 
 # ----------------------------------------------------------------------------------- main
+GENERAL_MAMDANI = """\
+Engine: bell_sigmoid
+InputVariable: a
+  range: 0.0 1.0
+  term: lo Bell 0.0 0.3 2.0
+  term: mid Bell 0.5 0.25 2.0
+  term: hi Sigmoid 0.7 15.0
+InputVariable: b
+  range: 0.0 1.0
+  term: lo Sigmoid 0.3 -15.0
+  term: mid Bell 0.5 0.25 2.0
+  term: hi Bell 1.0 0.3 2.0
+OutputVariable: y
+  range: 0.0 1.0
+  aggregation: Maximum
+  defuzzifier: Centroid 200
+  default: nan
+  term: lo Bell 0.0 0.25 2.0
+  term: mid Bell 0.5 0.2 2.0
+  term: hi Sigmoid 0.75 20.0
+RuleBlock: rules
+  conjunction: Minimum
+  disjunction: Maximum
+  implication: Minimum
+  activation: General
+  rule: if a is lo and b is lo then y is lo
+  rule: if a is mid or b is mid then y is mid
+  rule: if a is hi and b is not lo then y is hi
+  rule: if a is lo and b is hi then y is mid
+"""
+GENERAL_TSK1 = """\
+Engine: tsk1
+InputVariable: a
+  range: 0.0 1.0
+  term: lo Bell 0.0 0.4 2.0
+  term: hi Bell 1.0 0.4 2.0
+InputVariable: b
+  range: 0.0 1.0
+  term: lo Bell 0.0 0.4 2.0
+  term: hi Bell 1.0 0.4 2.0
+OutputVariable: y
+  range: -5.0 5.0
+  aggregation: none
+  defuzzifier: WeightedAverage TakagiSugeno
+  default: nan
+  term: f1 Linear 1.0 -2.0 0.5
+  term: f2 Linear -0.5 3.0 0.0
+  term: f3 Linear 0.2 0.2 0.1
+  term: f4 Linear 2.0 1.0 -1.0
+RuleBlock: rules
+  conjunction: AlgebraicProduct
+  implication: none
+  activation: General
+  rule: if a is lo and b is lo then y is f1
+  rule: if a is lo and b is hi then y is f2
+  rule: if a is hi and b is lo then y is f3
+  rule: if a is hi and b is hi then y is f4
+"""
+
+
+def _skfuzzy_bell_sigmoid():
+    """scikit-fuzzy's ControlSystem for GENERAL_MAMDANI (gbellmf / sigmf, 200-point universe)."""
+    import skfuzzy as fuzz
+    from skfuzzy import control as ctrl
+
+    u = np.linspace(0.0, 1.0, 201)
+    a, b = ctrl.Antecedent(u, "a"), ctrl.Antecedent(u, "b")
+    y = ctrl.Consequent((np.arange(200) + 0.5) / 200, "y")
+    a["lo"], a["mid"], a["hi"] = fuzz.gbellmf(u, 0.3, 2, 0), fuzz.gbellmf(u, 0.25, 2, 0.5), fuzz.sigmf(u, 0.7, 15)
+    b["lo"], b["mid"], b["hi"] = fuzz.sigmf(u, 0.3, -15), fuzz.gbellmf(u, 0.25, 2, 0.5), fuzz.gbellmf(u, 0.3, 2, 1.0)
+    uy = y.universe
+    y["lo"], y["mid"], y["hi"] = fuzz.gbellmf(uy, 0.25, 2, 0), fuzz.gbellmf(uy, 0.2, 2, 0.5), fuzz.sigmf(uy, 0.75, 20)
+    rules = [ctrl.Rule(a["lo"] & b["lo"], y["lo"]), ctrl.Rule(a["mid"] | b["mid"], y["mid"]),
+             ctrl.Rule(a["hi"] & ~b["lo"], y["hi"]), ctrl.Rule(a["lo"] & b["hi"], y["mid"])]
+    sim = ctrl.ControlSystemSimulation(ctrl.ControlSystem(rules))
+
+    def run(x):
+        out = np.empty(len(x))
+        for k, (va, vb) in enumerate(x):
+            sim.input["a"], sim.input["b"] = va, vb
+            sim.compute()
+            out[k] = sim.output["y"]
+        return out
+
+    return run
+
+
+def general_rows(n: int) -> dict:
+    """Bell/Sigmoid Mamdani (Centroid 200) and TSK-1 (Linear) FuzzyEngines against pyfuzzylite
+    (same FLL) and scikit-fuzzy (Mamdani only; it has no TSK), at batch ``n`` on one core."""
+    import fuzzylite as fl
+
+    from fuzzyrl.fuzzy.fll import load_fll
+
+    gen = np.random.default_rng(0)
+    x = gen.uniform(0.05, 0.95, (n, 2))
+    rows = []
+    for name, text in (("bell_sigmoid_mamdani", GENERAL_MAMDANI), ("tsk1_linear", GENERAL_TSK1)):
+        eng = load_fll(text, dtype=torch.float64, engine="general")
+        xt = torch.tensor(x)
+        with torch.no_grad():
+            ours = eng(xt).numpy()[:, 0]
+            dt = timeit(lambda: eng(xt), min_time=1.0, max_reps=5)
+        py = fl.FllImporter().from_string(text)
+        cap = min(n, 10_000)
+
+        def run_py(xs, py=py):
+            py.input_values = xs
+            py.process()
+            return np.asarray(py.output_values).reshape(-1)
+
+        ref = run_py(x[:cap])
+        err = float(np.nanmax(np.abs(ours[:cap] - ref)))
+        dt_py = timeit(lambda: run_py(x[:cap]), min_time=1.0, max_reps=3)
+        row = dict(impl="fuzzyrl-engine", variant=name, batch=n, samples_per_s=n / dt,
+                   pyfuzzylite_per_s=cap / dt_py, x_pyfuzzylite=(n / dt) / (cap / dt_py), max_error_vs_pyfuzzylite=err)
+        if name == "bell_sigmoid_mamdani":
+            try:
+                sk = _skfuzzy_bell_sigmoid()
+                m = 300
+                dt_sk = timeit(lambda: sk(x[:m]), min_time=1.0, max_reps=2)
+                row.update(skfuzzy_per_s=m / dt_sk, x_skfuzzy=(n / dt) / (m / dt_sk),
+                           max_error_vs_skfuzzy=float(np.nanmax(np.abs(sk(x[:50]) - ours[:50]))))
+            except Exception as err_:  # a missing peer is reported, not fatal
+                row["skfuzzy"] = f"unavailable ({err_})"
+        rows.append(row)
+        print(json.dumps(row))
+    return {"rows": rows}
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--quick", action="store_true", help="small batches and caps (a smoke run)")
     ap.add_argument("--device", default="cpu", help="cpu or cuda (GPU: fuzzyrl only, batches up to 1e7)")
     ap.add_argument("--threads", type=int, default=1, help="torch threads (the goals are per CPU core)")
+    ap.add_argument("--general", action="store_true",
+                    help="only the general-engine rows: Bell/Sigmoid Mamdani and TSK-1 at batch 1e5")
     args = ap.parse_args(argv)
+    if args.general:
+        torch.set_num_threads(args.threads)
+        return general_rows(100_000 if not args.quick else 2_000)
     torch.set_num_threads(args.threads)
     warnings.filterwarnings("ignore")
     gen = np.random.default_rng(0)

@@ -183,6 +183,13 @@ class ControllerKernel:
     """
 
     def __init__(self, controller: FuzzyController, device: torch.device | str | None = None):
+        if not isinstance(controller, FuzzyController):
+            raise TypeError(
+                f"ControllerKernel compiles a FuzzyController, not a {type(controller).__name__}: the "
+                "general engine's features (curved or Discrete sets, OR/NOT/hedges, other norms, "
+                "TSK-1, Tsukamoto, chained outputs, lock-previous, midpoint-rule defuzzifiers) have "
+                "no kernel; run the FuzzyEngine module itself"
+            )
         if controller.defuzz == "centroid" and controller.centroid != "exact":
             raise ValueError("ControllerKernel supports the exact centroid only (centroid='exact')")
         from fuzzyrl.warp_util import init, warp_device

@@ -335,3 +335,11 @@ def test_general_engine_refusals_name_the_feature():
         load_fll(TSK1.replace("disjunction: AlgebraicSum", "disjunction: none"), engine="general")
     with pytest.raises(TypeError, match="only apply to engine='controller'"):
         load_fll(TSK1, batch_shape=(3,))
+
+
+def test_kernel_refuses_the_general_engine():
+    pytest.importorskip("warp")
+    from fuzzyrl.fuzzy.kernel import ControllerKernel
+
+    with pytest.raises(TypeError, match="ControllerKernel compiles a FuzzyController, not a FuzzyEngine"):
+        ControllerKernel(load_fll(TSK1))
