@@ -1,104 +1,469 @@
-"""Export policies: TorchScript (``torch.jit.trace``) and ``torch.export``.
+"""Export policies: TorchScript and ``torch.export`` programs that need only torch to run.
 
-Both snapshot the current parameters into a standalone program that needs only torch to run --
-a robot's onboard computer, a C++ host through libtorch, or another Python process.
+A robot's onboard computer, a C++ host through libtorch (``torch::jit::load``), or another Python
+process runs the exported file; none of them imports fuzzyrl.
 
-* :func:`to_torchscript` / :func:`load_torchscript`: traced TorchScript, saved with
-  ``torch.jit.save``. (TorchScript is deprecated upstream but still what many users deploy; the
-  deprecation warning is silenced here.)
-* :func:`to_exported` / :func:`load_exported`: ``torch.export`` with a dynamic batch dimension,
-  saved as a ``.pt2`` archive.
+* :func:`to_torchscript` / :func:`load_torchscript`: a TorchScript program saved with
+  ``torch.jit.save``. Input ``[*P, *B, I]``: any number of leading batch dims (after the
+  population dims ``*P`` of a population controller, which are fixed); the input width ``I`` is
+  checked inside the program, with a message naming the expected width. The program is frozen
+  (``torch.jit.freeze``: parameters become constants, attribute lookups vanish).
+* :func:`to_exported` / :func:`load_exported`: ``torch.export`` with a dynamic batch dim, a
+  ``.pt2`` archive. Input ``[*P, B, I]`` (rank fixed: one batch dim after the population dims),
+  shapes checked by the program's own guards. :func:`load_exported` never unpickles (see there).
 
-Files are written atomically. The traced program's batch size is free; its leading population
-dims (``batch_shape``) are fixed by the example.
+What gets exported is a *snapshot* (:func:`snapshot`): a deep copy with gradients off, in eval
+mode. The caller's module keeps its parameters, its ``requires_grad`` flags and its
+train/eval mode; later training does not change an exported program.
+
+Policies accepted: any ``nn.Module`` mapping ``[..., I] -> [..., O]`` (``FuzzyController``,
+``HierarchicalController`` such as :func:`~fuzzyrl.algorithms.online_fcs.hflc.p1_hflc`, an
+MLP), and TensorDict policies (``TensorDictModule``, ``ProbabilisticActor``, a
+``TensorDictSequential``): their program takes the ``in_keys`` observations concatenated along
+the last dim, in ``in_keys`` order, cast to the example's float dtype (bool and integer
+observations as 0/1 and their values), and returns ``out_key`` (default ``"action"``) computed
+deterministically (``ExplorationType.DETERMINISTIC``: a ``ProbabilisticActor``'s mode or mean).
+
+Speed where robots run them: fuzzy controllers with weighted-average defuzzification (flat or
+hierarchical, unbatched, piecewise-linear sets) are first rewritten by :func:`compact` into one
+flat rule table: every set of every behaviour and of the context evaluated in one pass, every
+rule fired by one gather, behaviours and fusion by two small matrix products -- about 30 ops
+instead of several hundred, checked against the original on random inputs before export.
+
+Files are written atomically.
 """
 
 from __future__ import annotations
 
+import contextlib
+import copy
 import io
+import json
+import sys
 import warnings
+import zipfile
 from pathlib import Path
+from typing import List  # noqa: UP035 (TorchScript reads these annotations)
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 from .runs import atomic_write_bytes
 
-__all__ = ["to_torchscript", "load_torchscript", "to_exported", "load_exported"]
+__all__ = [
+    "ExportError",
+    "snapshot",
+    "compact",
+    "CompactFuzzy",
+    "to_torchscript",
+    "load_torchscript",
+    "to_exported",
+    "load_exported",
+]
 
 
-class _Frozen(nn.Module):
-    """Wraps a policy so only ``forward(x) -> Tensor`` is traced (caches prepared first)."""
+class ExportError(ValueError):
+    """A policy cannot be exported as asked, or a file is refused on load."""
 
-    def __init__(self, policy: nn.Module):
+
+# ---------------------------------------------------------------------------------- snapshot
+def snapshot(policy: nn.Module) -> nn.Module:
+    """A detached deep copy of ``policy``: gradients off, eval mode; the original is untouched."""
+    copy_ = copy.deepcopy(policy)
+    for p in copy_.parameters():
+        p.requires_grad_(False)
+    return copy_.eval()
+
+
+def _is_td_module(policy) -> bool:
+    if "tensordict" not in sys.modules:  # a TensorDict policy implies tensordict was imported
+        return False
+    from tensordict.nn import TensorDictModuleBase
+
+    return isinstance(policy, TensorDictModuleBase)
+
+
+# ---------------------------------------------------------------------------------- compact
+class CompactFuzzy(nn.Module):
+    r"""A weighted-average fuzzy controller or hierarchy as one flat rule table (see the module
+    docstring). Built by :func:`compact`; all tables are buffers.
+
+    Flat controller, inputs ``x [N, I]``:
+
+    .. math:: \mu_t = \mathrm{clamp}(\min(c^r_t + (x_{i_t} - a_t) s^r_t,\; c^f_t + (d_t - x_{i_t}) s^f_t), 0, 1),
+       \quad w_r = \top_{t \in r} \mu_t, \quad y = \frac{w Y}{\sum_r w_r}
+
+    Hierarchy: ``x`` is first extended by the context features (minima over sensor groups); the
+    behaviour rules of all behaviours share one table; ``w S`` and ``w Y_b`` give every behaviour's
+    denominator and numerator at once; context rules (min t-norm) give the behaviour weights
+    (max over the rules naming a behaviour), and the fused command is their weighted average.
+    Where nothing fires a behaviour (the fusion) returns its default, as the originals do.
+    """
+
+    def __init__(self, tables: dict[str, Tensor], *, tnorm: str, context_tnorm: str = "min"):
         super().__init__()
-        self.policy = policy
+        self.tnorm, self.context_tnorm = tnorm, context_tnorm
+        self.hierarchy = "ctx_idx" in tables
+        self.has_groups = "groups" in tables
+        self.has_weights = "rule_w" in tables
+        for name, t in tables.items():
+            self.register_buffer(name, t)
+        self.num_outputs = int(tables["default"].shape[-1])
+        self.num_behaviours = int(tables["S"].shape[-1]) if self.hierarchy else 0
+
+    @staticmethod
+    def _ratio(num: Tensor, den: Tensor, default: Tensor) -> Tensor:
+        fired = den > 0
+        return torch.where(fired, num / torch.where(fired, den, torch.ones_like(den)), default)
 
     def forward(self, x: Tensor) -> Tensor:
-        return self.policy(x)
+        n = x.shape[0]
+        z = x
+        if self.has_groups:
+            g = self.groups
+            d = x.index_select(1, g.reshape(-1)).view(n, g.shape[0], g.shape[1]).amin(-1)
+            z = torch.cat([x, d], 1)
+        zt = z.index_select(1, self.term_input)  # [N, T]
+        rise = torch.addcmul(self.cr, zt - self.a, self.sr)
+        fall = torch.addcmul(self.cf, self.d - zt, self.sf)
+        mu = F.pad(torch.minimum(rise, fall).clamp(0.0, 1.0), (0, 1), value=1.0)  # [N, T + 1]: last = "any"
+        r, k = self.rule_idx.shape
+        picked = mu.index_select(1, self.rule_idx.reshape(-1)).view(n, r, k)
+        w = picked.prod(-1) if self.tnorm == "product" else picked.amin(-1)
+        if self.has_weights:
+            w = w * self.rule_w
+        if not self.hierarchy:
+            return self._ratio(w @ self.Y, w.sum(-1, keepdim=True), self.default)
+        rc, kc = self.ctx_idx.shape
+        pc = mu.index_select(1, self.ctx_idx.reshape(-1)).view(n, rc, kc)
+        wc = (pc.amin(-1) if self.context_tnorm == "min" else pc.prod(-1)) * self.ctx_w
+        wc = F.pad(wc, (0, 1), value=0.0)
+        nb, kb = self.bw_idx.shape
+        bw = wc.index_select(1, self.bw_idx.reshape(-1)).view(n, nb, kb).amax(-1)  # [N, NB]
+        c = self._ratio(w @ self.Yb, w @ self.S, self.beh_default)  # [N, NB * O]
+        fused = torch.bmm(bw.unsqueeze(1), c.view(n, nb, self.num_outputs)).squeeze(1)
+        return self._ratio(fused, bw.sum(-1, keepdim=True), self.default)
 
 
-def _example(policy: nn.Module, example: Tensor | None) -> Tensor:
+def _flat_terms(sets, inputs: list[int]) -> tuple[dict, Tensor]:
+    """Valid piecewise-linear sets of ``sets`` (a MembershipFunctions, unbatched): their
+    coefficients ``[T]`` each, the sensor index each reads, and the ``[I, M]`` -> term map."""
+    coef = sets.coefficients()
+    valid = sets.valid
+    index = torch.full(valid.shape, -1, dtype=torch.long)
+    cols = {k: [] for k in ("a", "sr", "cr", "d", "sf", "cf")}
+    term_input = []
+    t = 0
+    for i in range(valid.shape[0]):
+        for m in range(valid.shape[1]):
+            if bool(valid[i, m]):
+                index[i, m] = t
+                for k in cols:
+                    cols[k].append(getattr(coef, k)[i, m])
+                term_input.append(inputs[i])
+                t += 1
+    out = {k: torch.stack(v) for k, v in cols.items()}
+    out["term_input"] = torch.tensor(term_input, dtype=torch.long)
+    return out, index
+
+
+def _rule_index(antecedents: Tensor, index: Tensor, offset: int, pad: int, width: int) -> Tensor:
+    """``[R, width]`` term indices of each rule's antecedents ("any" and padding -> ``pad``)."""
+    r, i = antecedents.shape
+    out = torch.full((r, width), pad, dtype=torch.long)
+    for j in range(i):
+        a = antecedents[:, j]
+        term = index[j].index_select(0, a.clamp_min(0)) + offset
+        out[:, j] = torch.where(a < 0, torch.full_like(term, pad), term)
+    return out
+
+
+def _compactable(c) -> bool:
+    from .fuzzy.controller import FuzzyController
+
+    return (isinstance(c, FuzzyController) and not tuple(c.batch_shape) and c.defuzz == "weighted_average"
+            and not c.input_sets.has_gaussian)
+
+
+def _compact_tables(policy: nn.Module) -> CompactFuzzy | None:
+    """The flat rule table of a controller, or None when it has no compact form."""
+    from .fuzzy.controller import FuzzyController
+    from .fuzzy.hierarchy import HierarchicalController
+
+    if isinstance(policy, FuzzyController):
+        if not _compactable(policy):
+            return None
+        terms, index = _flat_terms(policy.input_sets, list(range(policy.num_inputs)))
+        T = terms["term_input"].numel()
+        tables = dict(terms, rule_idx=_rule_index(policy.antecedents, index, 0, T, policy.num_inputs),
+                      Y=policy.rule_outputs().detach().clone(), default=policy.default.clone())
+        if not policy._unit_weights:
+            tables["rule_w"] = policy.rule_weights.clone()
+        return CompactFuzzy(tables, tnorm=policy.tnorm)
+    if not isinstance(policy, HierarchicalController) or tuple(policy.batch_shape):
+        return None
+    behaviours = [policy.behaviours[n] for n in policy.behaviour_names]
+    if not all(_compactable(b) for b in behaviours) or len({b.tnorm for b in behaviours}) != 1:
+        return None
+    if policy.context_sets.has_gaussian:
+        return None
+    width = max(int(policy.context_groups.max()), *(int(policy.behaviour_inputs(n).max()) for n in policy.behaviour_names)) + 1
+    G = policy.context_groups.shape[0]
+    parts, indices = [], []
+    for name, b in zip(policy.behaviour_names, behaviours):
+        p, idx = _flat_terms(b.input_sets, policy.behaviour_inputs(name).tolist())
+        parts.append(p)
+        indices.append(idx)
+    p, idx = _flat_terms(policy.context_sets, [width + g for g in range(G)])
+    parts.append(p)
+    indices.append(idx)
+    tables = {k: torch.cat([q[k] for q in parts]) for k in parts[0]}
+    T = tables["term_input"].numel()
+    offsets = torch.tensor([0] + [q["term_input"].numel() for q in parts]).cumsum(0).tolist()
+    k = max(b.num_inputs for b in behaviours)
+    rule_idx = torch.cat([_rule_index(b.antecedents, indices[j], offsets[j], T, k) for j, b in enumerate(behaviours)])
+    O, NB = policy.num_outputs, len(behaviours)
+    R = rule_idx.shape[0]
+    Yb, S = torch.zeros(R, NB * O), torch.zeros(R, NB * O)
+    for j, b in enumerate(behaviours):
+        lo, hi = policy.rule_offsets[j], policy.rule_offsets[j + 1]
+        Yb[lo:hi, j * O:(j + 1) * O] = b.rule_outputs().detach()
+        S[lo:hi, j * O:(j + 1) * O] = 1.0
+    tables.update(rule_idx=rule_idx, Yb=Yb.to(policy.default.dtype), S=S.to(policy.default.dtype),
+                  beh_default=torch.cat([b.default for b in behaviours]).clone(), default=policy.default.clone(),
+                  groups=policy.context_groups.clone(),
+                  ctx_idx=_rule_index(policy.context_antecedents, indices[-1], offsets[-2], T, policy.context_antecedents.shape[1]),
+                  ctx_w=policy.context_weights.clone(), bw_idx=policy.context_table[0].clone())
+    if not all(b._unit_weights for b in behaviours):
+        tables["rule_w"] = torch.cat([b.rule_weights for b in behaviours])
+    out = CompactFuzzy(tables, tnorm=behaviours[0].tnorm, context_tnorm=policy.context_tnorm)
+    out.num_behaviours = NB
+    return out
+
+
+def _probe(policy: nn.Module, width: int, example: Tensor | None) -> Tensor:
+    """Random inputs ``[512, I]`` over each input's set supports (+-20 %), plus the example rows."""
+    lo = torch.full((width,), -1.0)
+    hi = torch.full((width,), 1.0)
+    for m in policy.modules():
+        if isinstance(m, CompactFuzzy):
+            a, d, ti = m.a, m.d, m.term_input
+            for t in range(ti.numel()):
+                i = int(ti[t])
+                if i < width:
+                    lo[i] = min(float(lo[i]), float(a[t]))
+                    hi[i] = max(float(hi[i]), float(d[t]))
+    span = hi - lo
+    g = torch.Generator().manual_seed(0)
+    x = lo - 0.2 * span + 1.4 * span * torch.rand(512, width, generator=g)
     if example is not None:
-        return example
-    n_in = getattr(policy, "num_inputs", None)
-    if n_in is None:
-        raise ValueError("give an example input for a policy without num_inputs")
-    shape = tuple(getattr(policy, "batch_shape", ())) + (2, n_in)
-    dtype = next((b.dtype for b in policy.buffers() if b.is_floating_point()), torch.float32)
-    return torch.rand(shape, dtype=dtype)
+        x = torch.cat([x, example.reshape(-1, width).to(x.dtype)])
+    return x
 
 
-def to_torchscript(policy: nn.Module, path: str | Path | None = None, example: Tensor | None = None):
-    """Trace ``policy`` to TorchScript; save it to ``path`` (atomically) if given.
+def compact(policy: nn.Module, *, check: bool = True, atol: float = 1e-5) -> nn.Module:
+    """``policy`` with every compactable fuzzy controller replaced by its :class:`CompactFuzzy`.
 
-    Args:
-        policy: a controller or any module mapping ``[*P, *B, I] -> [*P, *B, O]``.
-        example: an input to trace with (default: random ``[*P, 2, I]``).
-
-    Returns:
-        the ``torch.jit.ScriptModule``.
+    Works on a controller itself or on any module holding controllers (a TensorDict actor):
+    submodules are replaced in place, so pass a :func:`snapshot`. With ``check``, each
+    replacement is compared with the original on random inputs and kept only if every output
+    agrees within ``atol`` (else the original stays, with a warning).
     """
-    policy = policy.eval()
-    x = _example(policy, example)
+    def swap(m: nn.Module) -> nn.Module:
+        c = _compact_tables(m)
+        if c is None:
+            return m
+        if check:
+            width = int(c.term_input.max()) + 1 - (c.groups.shape[0] if c.has_groups else 0)
+            x = _probe(c, width, None).to(c.a.dtype)
+            with torch.no_grad():
+                err = float((c(x) - m(x)).abs().max())
+            if not err <= atol:
+                warnings.warn(f"compact: {type(m).__name__} differs by {err:.3g} > {atol:g}; exporting it as it is",
+                              stacklevel=3)
+                return m
+        return c
+
+    top = swap(policy)
+    if top is not policy:
+        return top
+    for name, child in list(policy.named_children()):
+        new = compact(child, check=check, atol=atol)
+        if new is not child:
+            setattr(policy, name, new)
+    return policy
+
+
+# ---------------------------------------------------------------------------------- programs
+class _TensorDictCore(nn.Module):
+    """``x [N, D]`` = the in_keys concatenated -> the TensorDict policy's ``out_key`` (deterministic)."""
+
+    def __init__(self, module: nn.Module, keys: list, shapes: list, dtypes: list, out_key):
+        super().__init__()
+        self.module, self.keys, self.shapes, self.dtypes, self.out_key = module, keys, shapes, dtypes, out_key
+        self.widths = [int(torch.Size(s).numel()) for s in shapes]
+
+    def forward(self, x: Tensor) -> Tensor:
+        from tensordict import TensorDict
+        from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+        n = x.shape[0]
+        parts = torch.split(x, self.widths, dim=-1)
+        data = {k: p.reshape(n, *s).to(dt) for k, p, s, dt in zip(self.keys, parts, self.shapes, self.dtypes)}
+        td = TensorDict(data, batch_size=[n])
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            return self.module(td).get(self.out_key)
+
+
+def _prepare(policy, example, out_key):
+    """(snapshot core [N, I] -> [N, ...], flat example [*P, 2, I], width, population dims, out tail)."""
+    if _is_td_module(policy):
+        from tensordict import TensorDictBase
+
+        if not isinstance(example, TensorDictBase):
+            raise ExportError("a TensorDict policy needs an example TensorDict (e.g. env.reset())")
+        n = example.batch_size.numel()
+        ex = example.reshape(n)
+        keys = list(dict.fromkeys(policy.in_keys))
+        keys = [k for k in keys if k in ex.keys(include_nested=True)]
+        shapes = [tuple(ex.get(k).shape[1:]) for k in keys]
+        dtypes = [ex.get(k).dtype for k in keys]
+        floats = [d for d in dtypes if d.is_floating_point]
+        dtype = floats[0] if floats else torch.float32
+        flat = torch.cat([ex.get(k).reshape(n, -1).to(dtype) for k in keys], -1)
+        if n < 2:
+            flat = flat.expand(2, -1).contiguous()
+        module = compact(snapshot(policy))
+        for m in module.modules():  # TanhNormal's safe tanh is a Python autograd.Function: not traceable
+            if getattr(getattr(m, "distribution_class", None), "__name__", "") == "TanhNormal":
+                m.distribution_kwargs = {**getattr(m, "distribution_kwargs", {}), "safe_tanh": False}
+        core = _TensorDictCore(module, keys, shapes, dtypes, out_key).eval()
+        pop: tuple[int, ...] = ()
+    else:
+        if example is None:
+            n_in = getattr(policy, "num_inputs", None)
+            if not isinstance(n_in, int):
+                n_in = _width_of(policy)
+            if n_in is None:
+                raise ExportError("give an example input for a policy without num_inputs")
+            shape = tuple(getattr(policy, "batch_shape", ())) + (2, n_in)
+            dtype = next((b.dtype for b in policy.buffers() if b.is_floating_point()), torch.float32)
+            example = torch.rand(shape, dtype=dtype)
+        pop = tuple(getattr(policy, "batch_shape", ()))
+        if tuple(example.shape[: len(pop)]) != pop:
+            raise ExportError(f"example must be [*batch_shape={pop}, ..., I], got {tuple(example.shape)}")
+        flat = example.reshape(*pop, -1, example.shape[-1])
+        if flat.shape[len(pop)] < 2:  # tracing/export specialise size-1 dims: use at least 2 rows
+            flat = flat.expand(*pop, 2, flat.shape[-1]).contiguous()
+        core = compact(snapshot(policy))
     with torch.no_grad(), warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        policy(x)  # prepare caches (centroid plan, rule tables) outside the trace
-        traced = torch.jit.trace(_Frozen(policy), (x,), check_trace=False)
+        y = core(flat)  # also fills the controllers' caches outside any trace
+    tail = list(y.shape[len(pop) + 1 :])
+    return core, flat, int(flat.shape[-1]), pop, tail
+
+
+def _width_of(policy) -> int | None:
+    if hasattr(policy, "behaviour_names") and hasattr(policy, "context_groups"):
+        top = int(policy.context_groups.max())
+        for n in policy.behaviour_names:
+            top = max(top, int(policy.behaviour_inputs(n).max()))
+        return top + 1
+    return None
+
+
+class _Program(nn.Module):
+    """Scripted shell around the traced core: checks the width, flattens any leading dims."""
+
+    def __init__(self, core: nn.Module, width: int, population: list[int], tail: list[int]):
+        super().__init__()
+        self.core = core
+        self.width = width
+        self.population = population
+        self.tail = tail
+
+    def forward(self, x: Tensor) -> Tensor:
+        shape = x.shape
+        p = len(self.population)
+        if x.dim() < p + 1 or shape[-1] != self.width:
+            raise ValueError(
+                "policy input: expected shape [*{}, ..., {}] (last dim = the {} inputs), got {}".format(
+                    self.population, self.width, self.width, shape)
+            )
+        if p > 0 and shape[:p] != self.population:
+            raise ValueError("policy input: expected leading population dims {}, got {}".format(self.population, shape))
+        lead = shape[:-1]
+        y = self.core(x.reshape(self.population + [-1, self.width]))
+        return y.reshape(lead + self.tail)
+
+
+# real types, not the strings `from __future__ import annotations` makes: TorchScript reads them
+_Program.__annotations__ = {"population": List[int], "tail": List[int]}
+
+
+def to_torchscript(policy: nn.Module, path: str | Path | None = None, example=None, *, freeze: bool = True,
+                   out_key="action"):
+    """A TorchScript program of a snapshot of ``policy``; saved to ``path`` (atomically) if given.
+
+    Args:
+        policy: a controller, any module ``[*P, *B, I] -> [*P, *B, O]``, or a TensorDict policy.
+        example: an input ``[*P, B, I]`` (default: random ``[*P, 2, I]``), or for a TensorDict
+            policy an example TensorDict (``env.reset()``).
+        freeze: ``torch.jit.freeze`` the program (constants folded; faster, not trainable).
+        out_key: the key a TensorDict policy's program returns.
+
+    Returns:
+        the ``torch.jit.ScriptModule``: input ``[*P, *B, I]`` with any number of ``*B`` dims,
+        output ``[*P, *B, *O]``.
+    """
+    core, flat, width, pop, tail = _prepare(policy, example, out_key)
+    with torch.no_grad(), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        traced = torch.jit.trace(core, (flat,), check_trace=False)
+        program = torch.jit.script(_Program(traced, width, list(pop), tail)).eval()
+        if freeze:
+            program = torch.jit.freeze(program)
     if path is not None:
         buf = io.BytesIO()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            torch.jit.save(traced, buf)
+            torch.jit.save(program, buf)
         atomic_write_bytes(path, buf.getvalue())
-    return traced
+    return program
 
 
 def load_torchscript(path: str | Path, map_location: str | torch.device = "cpu"):
-    """Load a policy saved by :func:`to_torchscript`."""
+    """Load a program saved by :func:`to_torchscript` (TorchScript's own loader: it rebuilds only
+    TorchScript types and tensors, never arbitrary Python objects)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         return torch.jit.load(str(path), map_location=map_location)
 
 
-def to_exported(policy: nn.Module, path: str | Path | None = None, example: Tensor | None = None):
-    """``torch.export`` the policy with a dynamic batch dimension; save a ``.pt2`` if ``path``.
+class _Exported(nn.Module):
+    def __init__(self, core: nn.Module):
+        super().__init__()
+        self.core = core
 
-    The batch dimension is the first one after the population dims ``batch_shape``.
+    def forward(self, x: Tensor) -> Tensor:
+        return self.core(x)
+
+
+def to_exported(policy: nn.Module, path: str | Path | None = None, example=None, *, out_key="action"):
+    """``torch.export`` a snapshot of ``policy`` with a dynamic batch dim; save a ``.pt2`` if ``path``.
+
+    Input ``[*P, B, I]``: the population dims (if any), one batch dim of any size, the inputs
+    (for a TensorDict policy: the in_keys concatenated). Run it as ``program.module()(x)``.
 
     Returns:
         the ``torch.export.ExportedProgram``.
     """
-    policy = policy.eval()
-    x = _example(policy, example)
-    n_pop = len(getattr(policy, "batch_shape", ()))
-    if x.shape[n_pop] < 2:  # export specialises size-1 dims: trace with a batch of at least 2
-        x = x.expand(*x.shape[:n_pop], 2, *x.shape[n_pop + 1 :]).contiguous()
-    with torch.no_grad():
-        policy(x)
+    core, flat, width, pop, tail = _prepare(policy, example, out_key)
+    with torch.no_grad(), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
         batch = torch.export.Dim("batch", min=1)
-        dims = {"x": {n_pop: batch}}
-        program = torch.export.export(_Frozen(policy), (x,), dynamic_shapes=dims, strict=False)
+        program = torch.export.export(_Exported(core), (flat,), dynamic_shapes={"x": {len(pop): batch}}, strict=False)
     if path is not None:
         buf = io.BytesIO()
         torch.export.save(program, buf)
@@ -106,6 +471,82 @@ def to_exported(policy: nn.Module, path: str | Path | None = None, example: Tens
     return program
 
 
+# ---------------------------------------------------------------------------------- safe load
+def _check_pt2(path: Path) -> None:
+    """Refuse a ``.pt2`` whose loading would unpickle anything (see :func:`load_exported`)."""
+    from torch.export.pt2_archive import constants as C
+
+    try:
+        zf = zipfile.ZipFile(path)
+    except (zipfile.BadZipFile, OSError) as err:
+        raise ExportError(f"{path}: not a torch.export archive ({err})") from None
+    with zf:
+        names = zf.namelist()
+        root = names[0].split("/")[0] + "/" if names else ""
+        rel = {n[len(root):]: n for n in names if n.startswith(root)}
+        if C.ARCHIVE_VERSION_PATH not in rel:
+            raise ExportError(f"{path}: refused: not a current torch.export archive (older formats load through pickle)")
+        for r in rel:
+            if r.startswith(C.AOTINDUCTOR_DIR):
+                raise ExportError(f"{path}: refused: holds compiled AOTInductor code")
+            if r.startswith((C.WEIGHTS_DIR, C.CONSTANTS_DIR)) and r.endswith(".pt"):
+                raise ExportError(f"{path}: refused: legacy pickled weights or constants ({r})")
+        for r, full in rel.items():
+            if r.endswith(".json") and ("config" in Path(r).name):
+                cfg = json.loads(zf.read(full))
+                for fqn, meta in cfg.get("config", {}).items():
+                    if meta.get("use_pickle") or not str(meta.get("path_name", "")).startswith(
+                            (C.TENSOR_CONSTANT_FILENAME_PREFIX, "weight")):
+                        raise ExportError(f"{path}: refused: entry {fqn!r} is stored as a pickled object")
+            if r.startswith(C.SAMPLE_INPUTS_FILENAME_FORMAT.split("{}")[0]):
+                data = zf.read(full)
+                if data:
+                    try:
+                        torch.load(io.BytesIO(data), weights_only=True)
+                    except Exception as err:
+                        raise ExportError(f"{path}: refused: sample inputs are not plain tensors ({err})") from None
+
+
+@contextlib.contextmanager
+def _no_unpickling():
+    """Inside: ``torch.load`` is forced to ``weights_only=True`` and ``pickle.loads`` of
+    torch.export's loader raises (defence in depth behind :func:`_check_pt2`)."""
+    import torch.export.pt2_archive._package as pkg
+
+    real_load, real_pickle = torch.load, pkg.pickle
+
+    def safe_load(*args, **kwargs):
+        kwargs["weights_only"] = True
+        return real_load(*args, **kwargs)
+
+    class _Refuse:
+        def __getattr__(self, name):
+            def refuse(*a, **k):
+                raise ExportError("refused: the archive asks to unpickle an object")
+
+            return refuse
+
+    torch.load, pkg.pickle = safe_load, _Refuse()
+    try:
+        yield
+    finally:
+        torch.load, pkg.pickle = real_load, real_pickle
+
+
 def load_exported(path: str | Path):
-    """Load a program saved by :func:`to_exported`; call it as ``program.module()(x)``."""
-    return torch.export.load(str(path))
+    """Load a program saved by :func:`to_exported`; call it as ``program.module()(x)``.
+
+    ``torch.export.load`` (torch 2.13) can run code from the file: pickled weights and constants
+    go through ``torch.load(weights_only=False)``, opaque constants through ``pickle.loads``,
+    the sample inputs fall back to ``weights_only=False`` when the safe load fails, and archives
+    of the older format load through pickle. This loader first checks the archive (current
+    format only, no pickled entries, no AOTInductor code, sample inputs loadable with
+    ``weights_only=True``), refusing with :class:`ExportError` otherwise, then loads with
+    ``torch.load`` forced to ``weights_only=True`` and pickling disabled.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"exported program not found: {path}")
+    _check_pt2(path)
+    with _no_unpickling():
+        return torch.export.load(str(path))
