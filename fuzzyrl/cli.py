@@ -140,7 +140,6 @@ def cmd_train(args) -> int:
 
 def cmd_sweep(args) -> int:
     from . import sweep as sw
-
     from .runs import RunDir, atomic_write_text
 
     if args.resume:

@@ -48,7 +48,9 @@ import math
 import os
 import socket
 import sys
+import threading
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -115,7 +117,7 @@ def parse_grid(cls: type, items: list[str]) -> tuple[list[str], dict[str, list]]
             raise ConfigError(f"{key}: cannot parse {item.split('=', 1)[1]!r}: {err}") from None
         if isinstance(value, ListConfig):
             value = OmegaConf.to_container(value)
-        is_list_key = isinstance(current, ListConfig)
+        is_list_key = isinstance(current, Sequence) and not isinstance(current, str)  # ListConfig, TupleConfig
         if isinstance(value, list) and (not is_list_key or (value and all(isinstance(v, list) for v in value))):
             if not value:
                 raise ConfigError(f"{key}: empty value list (give one or more values: {key}=[v1,v2,...])")
@@ -156,6 +158,9 @@ def plan(config: str, items: list[str], seeds: int | None = None, per_trial: int
         fixed, axes = parse_grid(cls, items)
         if seeds is not None:
             fixed.append(f"{module.SWEEP_SEEDS}={seeds}")
+        for key, values in axes.items():  # every value alone, so an error names its grid key
+            for v in values:
+                load_config(cls, preset, fixed + [f"{key}={_value(v)}"])
         # folded axes: one population varies them per learner
         for key, target in module.SWEEP_AXES.items():
             if key in axes:
@@ -163,9 +168,6 @@ def plan(config: str, items: list[str], seeds: int | None = None, per_trial: int
                     raise ConfigError(f"{key}: swept both as {key}=[...] and through {target}")
                 fixed.append(f"{target}={_value(axes[key])}")
         group_axes = {k: v for k, v in axes.items() if k not in module.SWEEP_AXES}
-        for key, values in axes.items():  # every value alone, so an error names its grid key
-            for v in values:
-                load_config(cls, preset, fixed + [f"{key}={_value(v)}"])
     except ConfigError as err:
         raise _fail(f"{path.name}: {err}") from None
     groups, trials = [], []
@@ -245,7 +247,7 @@ def run_trial(trial_dir: str | Path, on_checkpoint=None, kill: str | None = None
     if getattr(config, "threads", None):
         torch.set_num_threads(int(config.threads))
     with open(trial_dir / "train.log", "a") as log, contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
-        print(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} pid {os.getpid()} host {socket.gethostname()}", flush=True)
+        print(f"\n--- {time.strftime('%Y-%m-%d %H:%M:%S')} pid {os.getpid()} host {socket.gethostname()}", flush=True)
         module.train(config, run)
     return json.loads((trial_dir / "results.json").read_text())
 
@@ -298,10 +300,10 @@ def connect(address: str, workers: int | None) -> bool:
         if address == "local" and workers:
             raise _fail(f"--workers needs Ray (pip install 'fuzzyrl[ray]'): {err}") from None
         raise _fail(f"--address {address} needs Ray (pip install 'fuzzyrl[ray]'): {err}") from None
-    if ray.is_initialized():  # a notebook or test already connected this process
-        return True
     if address != "local":
         _check_address(address)
+    if ray.is_initialized():  # a notebook or test already connected this process
+        return True
     try:
         with contextlib.redirect_stderr(io.StringIO()):
             if address == "local":
@@ -323,12 +325,13 @@ def _run_local(root: Path, pending: list[dict], kill: str | None, bar) -> list[s
 
 def _run_ray(root: Path, pending: list[dict], kill: str | None, bar, cpus: float, gpus: float,
              max_failures: int) -> list[str]:
+    import logging
+
     from ray import tune
 
-    class Progress(tune.Callback):
-        def on_trial_complete(self, iteration, trials, trial, **info):
-            bar.update()
-            bar.set_postfix_str(trial.config["trial"])
+    os.environ.setdefault("TUNE_WARN_EXCESSIVE_EXPERIMENT_CHECKPOINT_SYNC_THRESHOLD_S", "0")
+    for name in ("ray.tune", "ray.train", "ray.air"):  # Tune's status lines; the bar is ours
+        logging.getLogger(name).setLevel(logging.ERROR)
 
     attempt = 1 + sum(1 for _ in (root / "ray").glob("tune-*")) if (root / "ray").is_dir() else 1
     trainable = tune.with_parameters(_ray_trial, root=str(root.resolve()), cwd=os.getcwd(), kill=kill)
@@ -336,14 +339,29 @@ def _run_ray(root: Path, pending: list[dict], kill: str | None, bar, cpus: float
     tuner = tune.Tuner(
         tune.with_resources(trainable, resources),
         param_space={"trial": tune.grid_search([t["id"] for t in pending])},
-        tune_config=tune.TuneConfig(reuse_actors=False),
+        tune_config=tune.TuneConfig(reuse_actors=True),  # a worker keeps torch and Warp loaded
         run_config=tune.RunConfig(
             name=f"tune-{attempt}", storage_path=str((root / "ray").resolve()), verbose=0, log_to_file=True,
             failure_config=tune.FailureConfig(max_failures=max_failures),
-            checkpoint_config=tune.CheckpointConfig(num_to_keep=1), callbacks=[Progress()]),
+            checkpoint_config=tune.CheckpointConfig(num_to_keep=1)),
     )
-    with contextlib.redirect_stdout(io.StringIO()):  # Tune's own status lines; the bar is ours
-        results = tuner.fit()
+    stop = threading.Event()
+
+    def progress() -> None:  # tqdm over finished trials (results.json on disk)
+        while not stop.wait(2.0):
+            n = sum(_finished(root, t) for t in pending) + (bar.total - len(pending))
+            if n != bar.n:
+                bar.update(n - bar.n)
+
+    watcher = threading.Thread(target=progress, daemon=True)
+    watcher.start()
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            results = tuner.fit()
+    finally:
+        stop.set()
+        watcher.join()
+    bar.update(sum(_finished(root, t) for t in pending) + (bar.total - len(pending)) - bar.n)
     return [r.config["trial"] for r in results if r.error is not None]
 
 

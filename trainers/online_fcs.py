@@ -96,6 +96,11 @@ class Config:
     """step limit of one evaluation run"""
     trajectory_learners: int = 4
     """learners whose paths are recorded and drawn"""
+    plots: bool = True
+    """write the PNG plots at the end of training"""
+    export: bool = True
+    """export the policy of the first learner that succeeded at the end of training (``fuzzyrl export``
+    does it later; many small sweep trials run faster without)"""
     log_every: int = 1000
     """steps between metrics rows"""
     checkpoint_every: int = 5000
@@ -254,13 +259,15 @@ def train(config: Config, run: RunDir) -> dict:
     atomic_write_text(run.path / "results.json", json.dumps(summary, indent=1))
     atomic_write_text(run.path / "trials.json", json.dumps(learner.trials))
     atomic_write_text(run.path / "results.md", results_table(summary))
-    plot_learning(run, config, learner, sim, torch.stack(traj) if traj else None)
-    if len(summary["cells"]) > 1:
-        plot_sweep(run, config, summary)
+    if config.plots:
+        plot_learning(run, config, learner, sim, torch.stack(traj) if traj else None)
+        if len(summary["cells"]) > 1:
+            plot_sweep(run, config, summary)
     if config.eval_maps:
         summary["evaluation"] = {m: evaluate(run, config, map=m) for m in config.eval_maps}
         atomic_write_text(run.path / "results.json", json.dumps(summary, indent=1))
-    export(run, config)
+    if config.export:
+        export(run, config)
     return {k: v for k, v in summary.items() if k != "learners"}
 
 
