@@ -253,7 +253,7 @@ def general_rows(n: int) -> dict:
         xt = torch.tensor(x)
         with torch.no_grad():
             ours = eng(xt).numpy()[:, 0]
-            dt = timeit(lambda: eng(xt), min_time=1.0, max_reps=5)
+            dt = timeit(lambda eng=eng, xt=xt: eng(xt), min_time=1.0, max_reps=5)
         py = fl.FllImporter().from_string(text)
         cap = min(n, 10_000)
 
@@ -264,14 +264,14 @@ def general_rows(n: int) -> dict:
 
         ref = run_py(x[:cap])
         err = float(np.nanmax(np.abs(ours[:cap] - ref)))
-        dt_py = timeit(lambda: run_py(x[:cap]), min_time=1.0, max_reps=3)
+        dt_py = timeit(lambda run_py=run_py, cap=cap: run_py(x[:cap]), min_time=1.0, max_reps=3)
         row = dict(impl="fuzzyrl-engine", variant=name, batch=n, samples_per_s=n / dt,
                    pyfuzzylite_per_s=cap / dt_py, x_pyfuzzylite=(n / dt) / (cap / dt_py), max_error_vs_pyfuzzylite=err)
         if name == "bell_sigmoid_mamdani":
             try:
                 sk = _skfuzzy_bell_sigmoid()
                 m = 300
-                dt_sk = timeit(lambda: sk(x[:m]), min_time=1.0, max_reps=2)
+                dt_sk = timeit(lambda sk=sk, m=m: sk(x[:m]), min_time=1.0, max_reps=2)
                 row.update(skfuzzy_per_s=m / dt_sk, x_skfuzzy=(n / dt) / (m / dt_sk),
                            max_error_vs_skfuzzy=float(np.nanmax(np.abs(sk(x[:50]) - ours[:50]))))
             except Exception as err_:  # a missing peer is reported, not fatal
