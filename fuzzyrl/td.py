@@ -343,7 +343,7 @@ def q_lambda_update(
         inplace: update ``q`` and ``e`` (contiguous) in place.
         check: validate as :func:`q_learning_update` does, plus e, lam, greedy_taken, truncated.
         native: None (default): on CPU with float32/float64 tables use the fused C kernel of
-            :mod:`fuzzyrl.td_native` when it compiled (bit-identical to torch, ~8x faster at
+            :mod:`fuzzyrl.td_native` when it compiled (bit-identical to torch, ~4x faster at
             P = 1024), else torch; False: always torch; True: the kernel (error if unavailable).
     """
     if check:

@@ -487,12 +487,14 @@ def plot_results(run: RunDir, config: Config, rec: dict, summary: dict) -> None:
         list(range(1, E + 1)), rec["policy_changes"].float().mean(0).tolist())}, "phase 3 episode", "states (mean over learners)",
         "P2 fig 12: policy changes per episode")
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    over = _overtaken(rec, nplay)
     for ax, s in zip(axes, summary["q_states"]):
-        q = rec["q_hist"][:, :, s].mean(1)  # [35, A]
+        p = int(over[:, s].nonzero()[0]) if bool(over[:, s].any()) else 0  # a learner whose taught choice lost
+        q = rec["q_hist"][:, p, s]  # [35, A]
         for a in range(A):
             ax.plot(range(1, q.shape[0] + 1), q[:, a].tolist(), label=NAMES[a])
         ax.axvline(nplay + 0.5, color="k", ls=":", lw=1)
-        ax.set_title(f"state {s} = {s:04b} (mean over learners)")
+        ax.set_title(f"state {s} = {s:04b}, learner {p}" + (" (taught choice overtaken)" if over[p, s] else ""))
         ax.set_xlabel("episode (1-5 lessons, 6-35 phase 3)")
         ax.set_ylabel("Q")
         ax.legend(fontsize=8)

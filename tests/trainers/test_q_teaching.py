@@ -60,6 +60,16 @@ def test_determinism(runs):
     assert not torch.equal(_q(full), _q(other))  # another seed: other noise, other tables
 
 
+def test_learner_results_do_not_depend_on_the_population(runs):
+    # noise is keyed on the robot index (learner p's fields are p * trials + j) and exploration
+    # on the learner id: learners 0 and 1 of a run of 2 are learners 0 and 1 of a run of 3
+    root, full, *_ = runs
+    two = _train(root, "two", ["learners=2"])
+    assert torch.equal(_q(two), _q(full)[:2])
+    rec2, rec3 = (load_checkpoint(r.checkpoint_path())["records"] for r in (two, full))
+    assert torch.equal(rec2["online_steps"], rec3["online_steps"][:2])
+
+
 def test_run_directory_and_export(runs):
     _, full, *_ = runs
     for name in ("metrics.csv", "results.json", "results.md", "checkpoints/last.pt", "policy/q_tables.pt",
