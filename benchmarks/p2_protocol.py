@@ -8,7 +8,8 @@ process CPU time of the whole protocol (5 lessons, 30 + 30 greedy trials, 30 aut
 episodes per learner), the primitive simulator steps and decisions it took, and the load of the
 (shared) machine. With ``--single`` it also runs one learner alone (``learners=1``) and reports
 ``learners x`` that time against the batched run: what running the learners one after another
-would cost. ``torch.set_num_threads(1)``.
+would cost, and the ratio of primitive simulator steps per second (learner 0's episodes need not
+be as long as the average learner's). ``torch.set_num_threads(1)``.
 """
 
 from __future__ import annotations
@@ -69,6 +70,10 @@ def main(argv=None) -> dict:
     if args.single:
         result["sequential_estimate_s"] = rows[1]["wall_s"] * args.learners
         result["batched_speedup"] = result["sequential_estimate_s"] / rows[0]["wall_s"]
+        # learner 0 alone is learner 0 of the batch (same noise, same exploration), but its episodes
+        # may be shorter or longer than the average learner's: compare primitive steps per second too
+        result["throughput_ratio"] = (rows[0]["primitive_steps"] / rows[0]["wall_s"]) / (
+            rows[1]["primitive_steps"] / rows[1]["wall_s"])
     if args.json:
         print(json.dumps(result))
         return result
@@ -79,7 +84,7 @@ def main(argv=None) -> dict:
               f"phase-4 scored {r['phase4_scored']:.3f}")
     if args.single:
         print(f"  {args.learners} x one learner alone: {result['sequential_estimate_s']:.0f} s; batched run "
-              f"{result['batched_speedup']:.1f}x faster")
+              f"{result['batched_speedup']:.1f}x faster; primitive steps per second {result['throughput_ratio']:.1f}x")
     return result
 
 
