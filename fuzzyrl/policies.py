@@ -2,7 +2,7 @@
 
 A policy is ``TensorDictSequential(table, QValueModule, KeyedEGreedyModule)``:
 
-1. a ``TensorDictModule`` around a :class:`fuzzyrl.td.TabularQ` (or any module mapping long
+1. a ``TensorDictModule`` around a :class:`fuzzyrl.tabular_q.TabularQ` (or any module mapping long
    state indices ``[P]`` to action values ``[P, A]``): ``observation -> action_value``;
 2. TorchRL's ``QValueModule`` (categorical): the greedy ``action`` and ``chosen_action_value``;
 3. :class:`KeyedEGreedyModule`: epsilon-greedy over ``action_value`` with per-learner
@@ -22,7 +22,7 @@ TorchRL and TensorDict are imported here, never by ``import fuzzyrl``.
 >>> import torch
 >>> from torchrl.data import Categorical
 >>> from fuzzyrl.rng import KeyedRNG
->>> from fuzzyrl.td import TabularQ
+>>> from fuzzyrl.tabular_q import TabularQ
 >>> table = TabularQ(3, 16, 5, alpha=0.1, gamma=0.9)
 >>> table.q[:, 2, 4] = 1.0                            # action 4 is greedy in state 2
 >>> policy = make_q_policy(table, Categorical(5), eps=0.0, rng=KeyedRNG(0, torch.arange(3)))
@@ -114,7 +114,7 @@ def make_q_policy(
 
     Args:
         table: maps long states ``[P]`` (``[]`` when P = 1) to action values ``[P, A]``
-            (:class:`fuzzyrl.td.TabularQ`).
+            (:class:`fuzzyrl.tabular_q.TabularQ`).
         action_spec: the env's categorical action spec (``env.action_spec``).
         eps: exploration probability for :class:`KeyedEGreedyModule` (needs ``rng``).
         rng: per-learner random streams; None gives the greedy policy.

@@ -12,7 +12,8 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
 from fuzzyrl.policies import KeyedEGreedyModule, make_q_policy
 from fuzzyrl.rng import KeyedRNG
-from fuzzyrl.td import TabularQ, is_greedy
+from fuzzyrl.tabular_q import TabularQ
+from fuzzyrl.td import is_greedy
 
 EPISODES, MAX_STEPS = 4, 100
 ALPHA, GAMMA, LAM, EPS, SEED = 0.1, 0.9, 0.9, 0.1, 3

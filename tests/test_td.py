@@ -11,8 +11,8 @@ from oracles.td_reference import QLambdaReference, fuzzy_q_reference, smdp_retur
 
 import fuzzyrl.td as td
 from fuzzyrl.rng import KeyedRNG
+from fuzzyrl.tabular_q import TabularQ
 from fuzzyrl.td import (
-    TabularQ,
     epsilon_greedy,
     fuzzy_q_update,
     fuzzy_q_value,

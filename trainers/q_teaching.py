@@ -7,7 +7,7 @@ one vectorised run (``fuzzyrl train p2_teaching``):
    end of each lesson, off-line Q-learning on its decisions (:func:`fuzzyrl.td.q_learning_replay`);
 2. 30 greedy demonstration trials (6 per play);
 3. 30 autonomous episodes (6 rounds of play1..play5), epsilon-greedy, on-line Q(lambda) at
-   every feature-state change (:class:`fuzzyrl.td.TabularQ`);
+   every feature-state change (:class:`fuzzyrl.tabular_q.TabularQ`);
 4. 30 greedy trials.
 
 The learner steps the TorchRL env ``SoccerEnv(level="behaviour")`` through TensorDict policies
@@ -41,7 +41,8 @@ from tqdm import tqdm
 from fuzzyrl.config import ConfigError, check_range
 from fuzzyrl.envs.legged.config import RewardConfig
 from fuzzyrl.runs import RunDir, atomic_write_text, load_checkpoint, save_checkpoint
-from fuzzyrl.td import QLambdaParams, TabularQ, greedy, q_learning_replay
+from fuzzyrl.tabular_q import QLambdaParams, TabularQ
+from fuzzyrl.td import greedy, q_learning_replay
 
 PLAYS = ("play1", "play2", "play3", "play4", "play5")
 NAMES = ("FB", "CB", "AG", "KB", "DB")  # P2's behaviours, the env's action order
