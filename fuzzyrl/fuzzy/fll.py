@@ -1,8 +1,10 @@
 """FLL (the fuzzylite language) import and export for the subset fuzzyrl computes.
 
-:func:`load_fll` reads an FLL engine (text or a path) into a :class:`FuzzyController`;
-:func:`dump_fll` writes a controller (one member of a population) as FLL text that fuzzylite and
-pyfuzzylite load and evaluate to the same outputs. ``load_fll(dump_fll(c))`` gives ``c``'s outputs.
+:func:`load_fll` reads an FLL engine (text or a path) into a :class:`FuzzyController`
+(or, outside the subset below, a :class:`FuzzyEngine`); :func:`dump_fll` writes a controller or
+an engine (one member of a population) as FLL text that fuzzylite and pyfuzzylite load and
+evaluate to the same outputs. ``load_fll(dump_fll(c))`` gives ``c``'s outputs (exactly, for an
+engine: measured on all 61 pyfuzzylite examples).
 
 The subset, and what each piece becomes in fuzzyrl:
 

@@ -11,7 +11,7 @@ from .controller import FuzzyController
 from .fll_syntax import _HEDGES, _IDENTIFIER, _RULE_WORDS
 from .rules import ANY
 
-__all__ = ["dump_fll"]
+__all__ = ["dump_fll", "dump_fll_engine"]
 
 
 def _num(x: float) -> str:
@@ -58,13 +58,14 @@ def _span(values: list[float]) -> tuple[float, float]:
 
 
 def dump_fll(
-    controller: FuzzyController,
+    controller,
     member: int = 0,
     *,
     name: str = "fuzzyrl",
     resolution: int | None = None,
 ) -> str:
-    """Write a controller as FLL text (the current parameters, learned ones included).
+    """Write a controller (or a :class:`~fuzzyrl.fuzzy.engine.FuzzyEngine`:
+    :func:`dump_fll_engine`) as FLL text (the current parameters, learned ones included).
 
     Args:
         controller: the controller; for a population (``batch_shape``) ``member`` picks one
@@ -87,6 +88,10 @@ def dump_fll(
     Raises:
         ValueError: ``member`` out of range, or a name that is not an FLL identifier.
     """
+    if not isinstance(controller, FuzzyController):
+        if resolution is not None:
+            raise TypeError("dump_fll: resolution= is for a FuzzyController (an engine writes its own)")
+        return dump_fll_engine(controller, member, name=name)
     P = controller.batch_shape
     count = math.prod(P) if len(P) else 1
     if not 0 <= member < count:
@@ -180,4 +185,122 @@ def dump_fll(
         if rule_weights[r] != 1.0:
             text += f" with {_num(rule_weights[r])}"
         lines.append(f"  rule: {text}")
+    return "\n".join(lines) + "\n"
+
+
+# --------------------------------------------------------------------------------------------
+# The general engine.
+# --------------------------------------------------------------------------------------------
+
+
+def _engine_member(engine, member: int):
+    """``(params [V, M, K], height [V, M])`` of one population member, float64 on the CPU."""
+    P = getattr(engine, "batch_shape", torch.Size())
+    count = math.prod(P) if len(P) else 1
+    if not 0 <= member < count:
+        raise ValueError(f"dump: member {member} is not in 0 .. {count - 1}")
+    p = engine.params.detach().double().cpu()
+    h = engine.height.detach().double().cpu()
+    p = p.reshape(-1, *p.shape[-3:])[member] if p.dim() > 3 else p
+    h = h.reshape(-1, *h.shape[-2:])[member] if h.dim() > 2 else h
+    return p, h
+
+
+def _engine_term_text(spec, kind: str, p: list[float], height: float) -> str:
+    """One ``term:`` value from the spec (name, kind, formula) and the current parameters."""
+    name = spec.name
+    if kind == "Function":
+        return f"{name} Function {spec.formula}"
+    n = len(spec.params)
+    values = " ".join(_num(v) for v in p[:n])
+    text = f"{name} {kind} {values}".rstrip()
+    if kind not in ("Constant", "Linear") and height != 1.0:
+        text += f" {_num(height)}"
+    return text
+
+
+def _proposition_text(prop, variables) -> str:
+    var = variables[prop.variable]
+    words = [var.name, "is", *prop.hedges]
+    if prop.term is not None:
+        words.append(var.terms[prop.term].name)
+    return " ".join(words)
+
+
+def _antecedent_text(node, variables, top: bool = True) -> str:
+    if isinstance(node, tuple):
+        op, left, right = node
+        text = f"{_antecedent_text(left, variables, False)} {op} {_antecedent_text(right, variables, False)}"
+        return text if top else f"({text})"
+    return _proposition_text(node, variables)
+
+
+def dump_fll_engine(engine, member: int = 0, *, name: str = "fuzzyrl") -> str:
+    """Write a :class:`~fuzzyrl.fuzzy.engine.FuzzyEngine` as FLL text (current parameters).
+
+    Everything the engine holds is written: every term kind with its height (a Discrete set
+    with its own number of points, a Linear set with its coefficients, a Function with its
+    formula), ranges (``-inf inf`` where there were none), ``lock-range``, ``lock-previous``,
+    ``default``, aggregation, defuzzifier with its resolution or weighted type, each rule
+    block's operators, and rules with ``and`` / ``or`` (every inner node parenthesised),
+    hedges, ``any`` and weights. ``load_fll(dump_fll(e), engine="general")`` computes what
+    ``e`` computes, and pyfuzzylite reads the text to the same outputs.
+
+    Args:
+        member: which population member to write (``engine.batch_shape``; index into the
+            flattened population).
+    """
+    params, height = _engine_member(engine, member)
+    kinds = engine.kind.tolist()
+    params, height = params.tolist(), height.tolist()
+    _check_name(name, "engine")
+    variables = [*engine.inputs, *engine.outputs]
+    lines = [f"Engine: {name}"]
+    from . import terms as term_kinds
+
+    def term_lines(v: int):
+        out = []
+        for j, spec in enumerate(variables[v].terms):
+            kind = term_kinds.KINDS[kinds[v][j]]
+            out.append(f"  term: {_engine_term_text(spec, kind, params[v][j], height[v][j])}")
+        return out
+
+    def bool_(b: bool) -> str:
+        return "true" if b else "false"
+
+    n_in = len(engine.inputs)
+    for i, var in enumerate(engine.inputs):
+        lo, hi = var.range
+        lines += [f"InputVariable: {_check_name(var.name, 'variable')}", "  enabled: true",
+                  f"  range: {_num(lo)} {_num(hi)}", f"  lock-range: {bool_(var.lock_range)}",
+                  *term_lines(i)]  # fmt: skip
+    for o, var in enumerate(engine.outputs):
+        lo, hi = var.range
+        if var.defuzzifier in ("WeightedAverage", "WeightedSum"):
+            dz = f"{var.defuzzifier} {var.weighted_type}"
+        else:
+            dz = f"{var.defuzzifier} {int(var.resolution)}"
+        lines += [f"OutputVariable: {_check_name(var.name, 'variable')}", "  enabled: true",
+                  f"  range: {_num(lo)} {_num(hi)}", f"  lock-range: {bool_(var.lock_range)}",
+                  f"  aggregation: {var.aggregation or 'none'}", f"  defuzzifier: {dz}",
+                  f"  default: {_num(var.default) if not math.isnan(var.default) else 'nan'}",
+                  f"  lock-previous: {bool_(var.lock_previous)}", *term_lines(n_in + o)]  # fmt: skip
+    for b, block in enumerate(engine.blocks):
+        lines += [f"RuleBlock: block{b}", "  enabled: true",
+                  f"  conjunction: {block.conjunction or 'none'}",
+                  f"  disjunction: {block.disjunction or 'none'}",
+                  f"  implication: {block.implication or 'none'}", "  activation: General"]  # fmt: skip
+        for rule in block.rules:
+            conclusions, carried = [], 0
+            for o, t, hedges in rule.conclusions:
+                # the parser appends the hedges of earlier conclusions (fuzzylite hedges the
+                # rule's degree in place): write only this conclusion's own
+                own = hedges[: len(hedges) - carried]
+                carried = len(hedges)
+                var = engine.outputs[o]
+                conclusions.append(" ".join([var.name, "is", *own, var.terms[t].name]))
+            text = f"if {_antecedent_text(rule.antecedent, variables)} then {' and '.join(conclusions)}"
+            if rule.weight != 1.0:
+                text += f" with {_num(rule.weight)}"
+            lines.append(f"  rule: {text}")
     return "\n".join(lines) + "\n"

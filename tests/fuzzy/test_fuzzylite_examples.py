@@ -30,7 +30,7 @@ import torch
 
 from fuzzyrl.fuzzy.controller import FuzzyController
 from fuzzyrl.fuzzy.engine import FuzzyEngine
-from fuzzyrl.fuzzy.fll import FllError, load_fll
+from fuzzyrl.fuzzy.fll import FllError, dump_fll, load_fll
 
 fl = pytest.importorskip("fuzzylite")
 
@@ -145,3 +145,26 @@ def test_auto_picks_the_controller_where_it_fits():
     assert isinstance(model, FuzzyController)
     model = load_fll(ROOT / "terms/bell.fll", dtype=torch.float64)
     assert isinstance(model, FuzzyEngine)
+
+
+@pytest.mark.parametrize("rel", EXAMPLES)
+def test_engine_fll_round_trip(rel):
+    """dump_fll of the general engine: load -> dump -> load gives identical outputs on the 1 024
+    .fld rows (NaN in the same places), the second dump is the same text, and pyfuzzylite runs
+    the dumped text to the first load's outputs (1e-9 relative)."""
+    path = ROOT / rel
+    data = np.loadtxt(path.with_suffix(".fld"), skiprows=1, ndmin=2)
+    first = load_fll(path, dtype=torch.float64, engine="general")
+    x = data[:, : first.num_inputs]
+    y1 = first(torch.tensor(x)).numpy()
+    text = dump_fll(first)
+    second = load_fll(text, dtype=torch.float64, engine="general")
+    assert np.array_equal(second(torch.tensor(x)).numpy(), y1, equal_nan=True)
+    assert dump_fll(second) == text
+    py = fl.FllImporter().from_string(text)
+    py.input_values = x
+    py.process()
+    ref = np.asarray(py.output_values, dtype=np.float64).reshape(len(x), -1)
+    assert np.array_equal(np.isnan(ref), np.isnan(y1))
+    ok = ~np.isnan(ref)
+    np.testing.assert_allclose(y1[ok], ref[ok], rtol=1e-9, atol=1e-12)
