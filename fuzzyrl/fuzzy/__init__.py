@@ -8,7 +8,8 @@
 * :mod:`.engine` -- :class:`FuzzyEngine`, the general case: every fuzzylite term type
   (:mod:`.terms`), norm and hedge (:mod:`.norms`), Function formulas (:mod:`.function`),
   OR / NOT / parentheses, TSK-1, Tsukamoto, chained outputs, lock-range / lock-previous;
-* :mod:`.fll` -- the fuzzylite language (FLL), load (controller or engine) and dump;
+* :mod:`.fll` -- the fuzzylite language (FLL), load and dump (controller or engine);
+* :mod:`.fis` -- MATLAB Fuzzy Logic Toolbox ``.fis`` files, load and dump (through FLL);
 * :mod:`.kernel` -- a controller compiled into one Warp kernel (imports Warp; not loaded here).
 """
 
