@@ -44,6 +44,7 @@ from fuzzyrl.algorithms.approach_ball import (
     gene_bounds,
     gene_scale,
     genes_from_quadruples,
+    grid_infer,
     normalised_firing,
     quadruples_from_genes,
     quadruples_of,
@@ -143,7 +144,7 @@ class Trials:
         from fuzzyrl.envs.legged import SoccerSim, p0_config
         from fuzzyrl.envs.legged.ids import COMMANDS, Command
 
-        self.config, self.P, self.B = config, P, B
+        self.config, self.P, self.B, self.id_offset = config, P, B, int(robot_ids_offset)
         cfg = p0_config(noise=config.noise, seed=config.seed, max_steps=2**30)
         self.sim = SoccerSim(cfg, num_fields=P * B, device=config.device, id_offset=robot_ids_offset)
         self.cand = torch.tensor([COMMANDS.index(c) for c in CANDIDATES], device=self.sim.device)
@@ -156,7 +157,8 @@ class Trials:
         sim, c = self.sim, self.cells[cell]  # [P, B, 3]
         rho, phi, psi = c.unbind(-1)
         ball = torch.tensor(self.config.ball)
-        j = KeyedRNG(self.config.seed * 7919 + rng_key, torch.arange(self.P * self.B)).uniform((2,))
+        ids = torch.arange(self.P * self.B) + self.id_offset
+        j = KeyedRNG(self.config.seed * 7919 + rng_key, ids).uniform((2,))
         j = (2 * j - 1).view(self.P, self.B, 2) * self.config.start_jitter
         x = ball[0] + rho * torch.cos(phi) + j[..., 0]
         y = ball[1] + rho * torch.sin(phi) + j[..., 1]
@@ -206,8 +208,7 @@ class Trials:
         traj = [self.sim.state.pose.clone()] if record else None
         for t in range(steps):
             x = self.inputs()
-            res = flc.infer(x)
-            firing = res.firing
+            output, firing = grid_infer(flc, x)
             if q is not None:
                 phi = normalised_firing(firing)
                 if prev is not None:
@@ -217,7 +218,7 @@ class Trials:
                 a_rule = None if consequents is None else consequents.unsqueeze(1).expand(P, B, -1)
                 if mapping == "nearest":
                     a_rule = None
-            idx = self.command(firing, res.output[..., 0], a_rule, mapping)
+            idx = self.command(firing, output, a_rule, mapping)
             cmd = torch.where(done, torch.full_like(idx, -1), self.cand[idx])
             cmd = torch.where(cmd < 0, torch.full_like(cmd, self.stand), cmd)
             self.sim.step(cmd.reshape(-1))
@@ -293,12 +294,12 @@ def evaluate_controllers(config: Config, flc, consequents, cells: torch.Tensor, 
 
 # ----------------------------------------------------------------------- parameter learning
 def ga_cells(config: Config, B: int) -> torch.Tensor:
-    """The ``B`` evaluation cells of every individual: trial b in ring b % rings, direction
-    (b // rings) % directions, heading (b + b // rings) % headings (rings, directions and
-    headings all varied), ``[B]`` long."""
+    """The ``B`` evaluation cells of every individual: trial b in ring b % rings, directions
+    spread evenly over the trials of a ring, heading (b + b // rings) % headings, ``[B]`` long."""
     nr, nd, nh = len(config.rings), config.directions, len(config.headings)
     b = torch.arange(B)
-    return (b % nr) * nd * nh + ((b // nr) % nd) * nh + (b + b // nr) % nh
+    per_ring = max(1, B // nr)
+    return (b % nr) * nd * nh + (((b // nr) * nd) // per_ring % nd) * nh + (b + b // nr) % nh
 
 
 def ga_fitness_fn(config: Config, world: Trials, flc, consequents, scale, parametrization, structured_q, counter):
@@ -317,7 +318,8 @@ def ga_fitness_fn(config: Config, world: Trials, flc, consequents, scale, parame
         out = world.run(flc, config.fuzzy_q.steps, active, consequents=consequents)
         counter["sim_steps"] += int(out["steps"].sum())
         fit = out["payoff"].mean(-1).view(G, N)
-        return mask_invalid_fitness(fit, valid), dict(valid=valid, reached=out["reached"].view(G, N, B))
+        return mask_invalid_fitness(fit, valid), dict(valid=valid, reached=out["reached"].view(G, N, B),
+                                                      steps=out["steps"].view(G, N, B))
 
     return evaluate
 
@@ -404,11 +406,11 @@ def fsm_compare(config: Config, flc, consequents) -> dict:
             if name == "learned":
                 lm = sim.local_map
                 x = torch.stack([lm[:, 0, 0], lm[:, 0, 1], lm[:, 1, 0]], -1)
-                r = flc.infer(x)
+                output, firing = grid_infer(flc, x)
                 if config.mapping == "vote":
-                    idx = vote_command(r.firing, consequents.expand(F, -1))
+                    idx = vote_command(firing, consequents.expand(F, -1))
                 else:
-                    idx = command_from_output(r.output[..., 0])
+                    idx = command_from_output(output)
                 in_ab = fsm.state == ab
                 sim.state.cmd.copy_(torch.where(in_ab, cand[idx].to(sim.state.cmd.dtype), sim.state.cmd))
             sim.step()

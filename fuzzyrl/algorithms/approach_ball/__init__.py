@@ -22,6 +22,7 @@ from .flc import (
     command_from_output,
     crisp_from_firing,
     gene_scale,
+    grid_infer,
     num_sets,
     quadruples_of,
     set_quadruples,
@@ -48,7 +49,7 @@ from .learner import (
 
 __all__ = [
     "CANDIDATES", "COMMAND_AXIS", "DEFAULT_SETS", "GENE_SCALE", "INPUTS", "MAPPINGS",
-    "ab_controller", "ab_variables", "command_from_output", "crisp_from_firing", "gene_scale",
+    "ab_controller", "ab_variables", "command_from_output", "crisp_from_firing", "gene_scale", "grid_infer",
     "num_sets", "quadruples_of", "set_quadruples", "vote_command",
     "PARAMETRIZATIONS", "FuzzyQParams", "P0GAParams", "PayoffWeights", "backup_stage",
     "final_payoff", "final_terms", "fuzzy_q_batch_update", "gene_bounds", "genes_from_quadruples",

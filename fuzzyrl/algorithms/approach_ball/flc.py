@@ -49,6 +49,7 @@ __all__ = [
     "quadruples_of",
     "gene_scale",
     "set_quadruples",
+    "grid_infer",
     "crisp_from_firing",
     "command_from_output",
     "vote_command",
@@ -220,3 +221,31 @@ def vote_command(firing: Tensor, a_rule: Tensor) -> Tensor:
     """``mapping="vote"``: the candidate with the largest summed firing, ``[...]`` long."""
     votes = torch.zeros(*firing.shape[:-1], len(CANDIDATES), dtype=firing.dtype, device=firing.device)
     return votes.scatter_add_(-1, a_rule, firing).argmax(-1)
+
+
+def grid_infer(flc: FuzzyController, x: Tensor) -> tuple[Tensor, Tensor]:
+    """The AB controller's inference with the Mamdani minimum taken over the rule grid by
+    broadcasting (``min(mu_0[i], mu_1[j], mu_2[k])`` for rule ``(i, j, k)``, first input slowest,
+    the order of :func:`~fuzzyrl.fuzzy.rules.full_grid`) instead of gathering every rule's
+    antecedents: the same numbers as ``flc.infer(x)`` (a test checks it), several times faster.
+
+    Args:
+        x: ``[*P, *B, I]`` inputs.
+
+    Returns:
+        crisp output ``[*P, *B]`` (centre of area over the rule singletons, the controller's
+        default where nothing fires) and the firing ``[*P, *B, R]``.
+    """
+    mu = flc.input_sets(x)  # [*P, *B, I, M]
+    sizes = [len(v.terms) for v in flc.inputs]
+    w = mu[..., 0, : sizes[0]]
+    for i in range(1, len(sizes)):
+        m = mu[..., i, : sizes[i]]
+        w = torch.minimum(w.unsqueeze(-1), m.reshape(*m.shape[:-1], *([1] * i), sizes[i]))
+    w = w.flatten(-len(sizes))  # [*P, *B, R]
+    v = flc.rule_outputs()[..., 0]  # [*P, R]
+    extra = x.dim() - 1 - len(flc.batch_shape)
+    v = v.reshape(*v.shape[:-1], *([1] * extra), v.shape[-1])
+    s = w.sum(-1)
+    o = (w * v).sum(-1) / s.clamp_min(1e-12)
+    return torch.where(s > 0, o, flc.default[0].expand_as(o)), w
