@@ -165,6 +165,7 @@ class Trials:
         heading = torch.remainder(phi + math.pi + psi + math.pi, 2 * math.pi) - math.pi
         pose = torch.stack([x, y, heading], -1).reshape(-1, 3)
         sim.set_seed(self.config.seed * 100003 + episode, restart=True)
+        sim.reset()  # forget the last trial (pending delayed command, head, local map)
         sim.set_state(robot_pose=pose, ball_pos=ball.expand(self.P * self.B, 2))
 
     def inputs(self) -> torch.Tensor:
