@@ -266,8 +266,11 @@ def fuzzy_probabilistic_actor(
         init_std: initial std (see :class:`GaussianHead`).
 
     Writes ``loc``, ``scale``, ``action_key`` and ``action_log_prob`` (``return_log_prob=True``),
-    which is what ``ClipPPOLoss`` reads. Under ``set_exploration_type(DETERMINISTIC)`` the
-    action is the controller's output (clipped inside the bounds for the tanh head).
+    which is what ``ClipPPOLoss`` reads. Actions are sampled under
+    ``set_exploration_type(ExplorationType.RANDOM)`` (TorchRL collectors set it; wrap a plain
+    ``env.rollout`` in it); otherwise (TorchRL's default for this actor, and under
+    ``DETERMINISTIC``) the action is the controller's output (clipped 0.1 % inside the bounds
+    for the tanh head).
 
     >>> import torch
     >>> from torchrl.data import Bounded

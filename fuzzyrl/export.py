@@ -101,21 +101,66 @@ class CompactFuzzy(nn.Module):
     Where nothing fires a behaviour (the fusion) returns its default, as the originals do.
     """
 
-    def __init__(self, tables: dict[str, Tensor], *, tnorm: str, context_tnorm: str = "min"):
+    def __init__(self, tables: dict[str, Tensor], *, tnorm: str, context_tnorm: str = "min",
+                 partition: bool = False):
         super().__init__()
         self.tnorm, self.context_tnorm = tnorm, context_tnorm
         self.hierarchy = "ctx_idx" in tables
         self.has_groups = "groups" in tables
         self.has_weights = "rule_w" in tables
+        self.has_ctx_weights = "ctx_w" in tables and not bool((tables["ctx_w"] == 1).all())
+        # every behaviour (the flat controller) always fires with total strength 1: strong
+        # partitions and a full grid, so its weighted average needs no division (see _partition)
+        self.partition = bool(partition)
+        # no vertical edges: both edges of a set are one line each, c + z s, evaluated in one op
+        self.two_lines = not bool((tables["sr"] > 1e29).any() or (tables["sf"] > 1e29).any())
+        a, sr, cr, d, sf, cf = (tables.pop(k) for k in ("a", "sr", "cr", "d", "sf", "cf"))
+        term_input = tables.pop("term_input")
+        self.width = int(term_input.max()) + 1 - (tables["groups"].shape[0] if self.has_groups else 0)
+        lo, hi = torch.full((self.width,), -1.0), torch.full((self.width,), 1.0)
+        for t in range(term_input.numel()):  # input ranges covered by the sets (for compact's check)
+            i = int(term_input[t])
+            if i < self.width:
+                lo[i], hi[i] = min(float(lo[i]), float(a[t])), max(float(hi[i]), float(d[t]))
+        self.probe_range = (lo, hi)
+        # the "any" term (always 1) is one more set of input 0 with flat edges at 1
+        one, zero = torch.ones(1, dtype=a.dtype), torch.zeros(1, dtype=a.dtype)
+        a, d, sr, sf = (torch.cat([t, zero]) for t in (a, d, sr, sf))
+        cr, cf = torch.cat([cr, one]), torch.cat([cf, one])
+        term_input = torch.cat([term_input, torch.zeros(1, dtype=torch.long)])
+        self.num_terms = int(a.numel())
+        if self.two_lines:  # rise = (cr - a sr) + z sr, fall = (cf + d sf) - z sf
+            tables["line_c"] = torch.cat([cr - a * sr, cf + d * sf])
+            tables["line_s"] = torch.cat([sr, -sf])
+            tables["line_input"] = torch.cat([term_input, term_input])
+        else:
+            tables.update(a=a, sr=sr, cr=cr, d=d, sf=sf, cf=cf, term_input=term_input)
+        if self.hierarchy:
+            bw_idx = tables["bw_idx"]
+            self.bw_direct = bw_idx.shape[1] == 1 and not bool((bw_idx >= tables["ctx_idx"].shape[0]).any())
+            if self.bw_direct:
+                tables["bw_idx"] = bw_idx[:, 0].contiguous()
+            self.bw_identity = self.bw_direct and torch.equal(tables["bw_idx"], torch.arange(bw_idx.shape[0]))
         for name, t in tables.items():
             self.register_buffer(name, t)
         self.num_outputs = int(tables["default"].shape[-1])
-        self.num_behaviours = int(tables["S"].shape[-1]) if self.hierarchy else 0
 
     @staticmethod
     def _ratio(num: Tensor, den: Tensor, default: Tensor) -> Tensor:
         fired = den > 0
-        return torch.where(fired, num / torch.where(fired, den, torch.ones_like(den)), default)
+        tiny = torch.finfo(num.dtype).tiny  # num / max(den, tiny) == num / den for every den > 0 in range
+        return torch.where(fired, num / den.clamp_min(tiny), default)
+
+    def memberships(self, z: Tensor) -> Tensor:
+        """``z [N, I (+ G)] -> mu [N, T + 1]`` (the last term is the constant 1 of "any")."""
+        n = z.shape[0]
+        if self.two_lines:
+            lines = torch.addcmul(self.line_c, z.index_select(1, self.line_input), self.line_s)
+            return lines.view(n, 2, self.num_terms).amin(1).clamp(0.0, 1.0)
+        zt = z.index_select(1, self.term_input)  # [N, T + 1]
+        rise = torch.addcmul(self.cr, zt - self.a, self.sr)
+        fall = torch.addcmul(self.cf, self.d - zt, self.sf)
+        return torch.minimum(rise, fall).clamp(0.0, 1.0)
 
     def forward(self, x: Tensor) -> Tensor:
         n = x.shape[0]
@@ -124,26 +169,59 @@ class CompactFuzzy(nn.Module):
             g = self.groups
             d = x.index_select(1, g.reshape(-1)).view(n, g.shape[0], g.shape[1]).amin(-1)
             z = torch.cat([x, d], 1)
-        zt = z.index_select(1, self.term_input)  # [N, T]
-        rise = torch.addcmul(self.cr, zt - self.a, self.sr)
-        fall = torch.addcmul(self.cf, self.d - zt, self.sf)
-        mu = F.pad(torch.minimum(rise, fall).clamp(0.0, 1.0), (0, 1), value=1.0)  # [N, T + 1]: last = "any"
+        mu = self.memberships(z)
         r, k = self.rule_idx.shape
         picked = mu.index_select(1, self.rule_idx.reshape(-1)).view(n, r, k)
         w = picked.prod(-1) if self.tnorm == "product" else picked.amin(-1)
         if self.has_weights:
             w = w * self.rule_w
         if not self.hierarchy:
+            if self.partition:
+                return w @ self.Y
             return self._ratio(w @ self.Y, w.sum(-1, keepdim=True), self.default)
         rc, kc = self.ctx_idx.shape
         pc = mu.index_select(1, self.ctx_idx.reshape(-1)).view(n, rc, kc)
-        wc = (pc.amin(-1) if self.context_tnorm == "min" else pc.prod(-1)) * self.ctx_w
-        wc = F.pad(wc, (0, 1), value=0.0)
-        nb, kb = self.bw_idx.shape
-        bw = wc.index_select(1, self.bw_idx.reshape(-1)).view(n, nb, kb).amax(-1)  # [N, NB]
-        c = self._ratio(w @ self.Yb, w @ self.S, self.beh_default)  # [N, NB * O]
-        fused = torch.bmm(bw.unsqueeze(1), c.view(n, nb, self.num_outputs)).squeeze(1)
+        wc = pc.amin(-1) if self.context_tnorm == "min" else pc.prod(-1)
+        if self.has_ctx_weights:
+            wc = wc * self.ctx_w
+        if self.bw_identity:  # context rule b names behaviour b
+            bw = wc
+        elif self.bw_direct:  # one context rule per behaviour
+            bw = wc.index_select(1, self.bw_idx)
+        else:
+            nb, kb = self.bw_idx.shape
+            wc = F.pad(wc, (0, 1), value=0.0)
+            bw = wc.index_select(1, self.bw_idx.reshape(-1)).view(n, nb, kb).amax(-1)  # [N, NB]
+        if self.partition:  # C_b = sum_r w_r y_r; fused = sum_r (BW_b(r) w_r) y_r / sum_b BW_b
+            fused = (w * bw.index_select(1, self.rule_behaviour)) @ self.Y
+        else:
+            nb = bw.shape[1]
+            c = self._ratio(w @ self.Yb, w @ self.S, self.beh_default)  # [N, NB * O]
+            fused = torch.bmm(bw.unsqueeze(1), c.view(n, nb, self.num_outputs)).squeeze(1)
         return self._ratio(fused, bw.sum(-1, keepdim=True), self.default)
+
+
+def _partition(c) -> bool:
+    """True when controller ``c`` fires with total strength exactly 1 for every input: a full
+    grid of unit-weight rules (product t-norm) over inputs whose sets form strong partitions of
+    the line (a left shoulder, then sets whose rising edge is the previous set's falling edge, a
+    right shoulder), since then ``sum_r w_r = prod_i sum_m mu_im = 1``."""
+    from .fuzzy import membership as mf
+
+    if c._grid_sizes is None:
+        return False
+    params, kind, valid = mf.tie(c.input_sets.params, c.input_sets.kind), c.input_sets.kind, c.input_sets.valid
+    for i in range(kind.shape[0]):
+        m = int(valid[i].sum())
+        if m == 0 or not bool(valid[i, :m].all()):
+            return False
+        order = torch.argsort(mf.peaks(params[i, :m], kind[i, :m]))
+        p, k = params[i, :m][order], kind[i, :m][order]
+        if m == 1 or int(k[0]) != mf.LEFT_SHOULDER or int(k[-1]) != mf.RIGHT_SHOULDER:
+            return False
+        if not (bool((p[:-1, 2] == p[1:, 0]).all()) and bool((p[:-1, 3] == p[1:, 1]).all())):
+            return False
+    return True
 
 
 def _flat_terms(sets, inputs: list[int]) -> tuple[dict, Tensor]:
@@ -200,7 +278,7 @@ def _compact_tables(policy: nn.Module) -> CompactFuzzy | None:
                       Y=policy.rule_outputs().detach().clone(), default=policy.default.clone())
         if not policy._unit_weights:
             tables["rule_w"] = policy.rule_weights.clone()
-        return CompactFuzzy(tables, tnorm=policy.tnorm)
+        return CompactFuzzy(tables, tnorm=policy.tnorm, partition=_partition(policy))
     if not isinstance(policy, HierarchicalController) or tuple(policy.batch_shape):
         return None
     behaviours = [policy.behaviours[n] for n in policy.behaviour_names]
@@ -237,29 +315,18 @@ def _compact_tables(policy: nn.Module) -> CompactFuzzy | None:
                   ctx_w=policy.context_weights.clone(), bw_idx=policy.context_table[0].clone())
     if not all(b._unit_weights for b in behaviours):
         tables["rule_w"] = torch.cat([b.rule_weights for b in behaviours])
-    out = CompactFuzzy(tables, tnorm=behaviours[0].tnorm, context_tnorm=policy.context_tnorm)
-    out.num_behaviours = NB
-    return out
+    tables.update(Y=torch.cat([b.rule_outputs().detach() for b in behaviours]).to(policy.default.dtype),
+                  rule_behaviour=policy.rule_behaviour.clone())
+    return CompactFuzzy(tables, tnorm=behaviours[0].tnorm, context_tnorm=policy.context_tnorm,
+                        partition=all(_partition(b) for b in behaviours))
 
 
-def _probe(policy: nn.Module, width: int, example: Tensor | None) -> Tensor:
-    """Random inputs ``[512, I]`` over each input's set supports (+-20 %), plus the example rows."""
-    lo = torch.full((width,), -1.0)
-    hi = torch.full((width,), 1.0)
-    for m in policy.modules():
-        if isinstance(m, CompactFuzzy):
-            a, d, ti = m.a, m.d, m.term_input
-            for t in range(ti.numel()):
-                i = int(ti[t])
-                if i < width:
-                    lo[i] = min(float(lo[i]), float(a[t]))
-                    hi[i] = max(float(hi[i]), float(d[t]))
+def _probe(c: CompactFuzzy) -> Tensor:
+    """Random inputs ``[4096, I]`` over each input's set supports, widened by 20 % each side."""
+    lo, hi = c.probe_range
     span = hi - lo
     g = torch.Generator().manual_seed(0)
-    x = lo - 0.2 * span + 1.4 * span * torch.rand(512, width, generator=g)
-    if example is not None:
-        x = torch.cat([x, example.reshape(-1, width).to(x.dtype)])
-    return x
+    return lo - 0.2 * span + 1.4 * span * torch.rand(4096, c.width, generator=g)
 
 
 def compact(policy: nn.Module, *, check: bool = True, atol: float = 1e-5) -> nn.Module:
@@ -275,8 +342,7 @@ def compact(policy: nn.Module, *, check: bool = True, atol: float = 1e-5) -> nn.
         if c is None:
             return m
         if check:
-            width = int(c.term_input.max()) + 1 - (c.groups.shape[0] if c.has_groups else 0)
-            x = _probe(c, width, None).to(c.a.dtype)
+            x = _probe(c).to(c.default.dtype)
             with torch.no_grad():
                 err = float((c(x) - m(x)).abs().max())
             if not err <= atol:
