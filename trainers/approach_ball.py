@@ -55,6 +55,7 @@ from fuzzyrl.algorithms.approach_ball import (
     step_payoff,
     vote_command,
 )
+from fuzzyrl.algorithms.approach_ball.gradient import GradientParams, rollout, start_poses
 from fuzzyrl.config import ConfigError, check_choice, check_range
 from fuzzyrl.ga import (
     RealGAState,
@@ -84,6 +85,8 @@ class Config:
     """structure learning"""
     ga: P0GAParams = field(default_factory=P0GAParams)
     """parameter learning (ga.runs = G learners, one GA run each)"""
+    gradient: GradientParams = field(default_factory=GradientParams)
+    """the ablation: input sets tuned by back-propagation through a differentiable kinematic step"""
     compare_increments: bool = True
     """also run the GA with the increments parametrisation (same seeds, same structured FLCs)"""
     mapping: str = "nearest"
@@ -386,6 +389,43 @@ def _log(metrics, tag, state, valid, ga, hist_max, hist_mean, hist_valid):
                        valid=float(hist_valid[-1].mean())))
 
 
+# ------------------------------------------------------------------------- gradient ablation
+def gradient_tuning(config: Config, q: torch.Tensor) -> dict:
+    """The ablation: each learner's structured FLC tuned by Adam through the differentiable
+    kinematic model (:mod:`fuzzyrl.algorithms.approach_ball.gradient`) on the GA's starts,
+    then evaluated on the simulator like the GA's best."""
+    from fuzzyrl.envs.legged import p0_config
+    from fuzzyrl.envs.legged.ids import COMMANDS
+
+    G, B, T, gp = config.ga.runs, config.ga.trials, config.fuzzy_q.steps, config.gradient
+    cons = q.argmax(-1)
+    flc = ab_controller(consequents=cons, batch_shape=(G,), learn_mf=True)
+    step_table = p0_config().robot.step_table
+    table = torch.tensor([step_table[COMMANDS.index(c)] for c in CANDIDATES])
+    cells, _ = start_cells(tuple(config.rings), config.directions, tuple(config.headings))
+    ball = torch.tensor(config.ball)
+    goal = torch.tensor([p0_config().field.length / 2, 0.0])
+    pose = start_poses(cells, ga_cells(config, B).expand(G, B), ball)
+    opt = torch.optim.Adam([flc.input_sets.raw], lr=gp.lr)
+    curve = []
+    t0 = time.time()
+    for _ in tqdm(range(gp.iterations), desc="P0 back-prop", unit="it", mininterval=2.0):
+        payoff, _ = rollout(flc, pose, ball, goal, table, T, config.payoff, gp.tau)
+        loss = -payoff.mean(-1).sum()  # each run's mean payoff, runs independent
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        curve.append(payoff.detach().mean(-1))
+    wall = time.time() - t0
+    tuned = ab_controller(consequents=cons, batch_shape=(G,))
+    set_quadruples(tuned, quadruples_of(flc).detach())
+    n_cells = len(config.rings) * config.directions * len(config.headings)
+    ev = evaluate_controllers(config, tuned, cons, torch.arange(n_cells), key=1)
+    return {"eval": _eval_summary(ev, config), "model_steps_per_run": gp.iterations * B * T, "wall_s": wall,
+            "model_payoff_first": _stats(curve[0]) if curve else None,
+            "model_payoff_last": _stats(curve[-1]) if curve else None}
+
+
 # ------------------------------------------------------------------------------ FSM
 def fsm_compare(config: Config, flc, consequents) -> dict:
     """P0's attacker FSM from the 'p0' start on ``fsm_fields`` fields: scripted AB vs learned AB
@@ -462,6 +502,7 @@ def train(config: Config, run: RunDir) -> dict:
         one = ab_controller(consequents=consequents[0])
         set_quadruples(one, main["best_quads"][0])
         fsm = fsm_compare(config, one, consequents[0])
+    grad = gradient_tuning(config, q) if config.gradient.enabled else None
     summary = {
         "paper": PAPER,
         "runs": G,
@@ -472,6 +513,7 @@ def train(config: Config, run: RunDir) -> dict:
         "tuned": _eval_summary(ev_tuned, config),
         "ga": {k: _ga_summary(v) for k, v in ga_runs.items()},
         "fsm": fsm,
+        "gradient": grad,
         "wall_s": {"structure": t_struct, "total": time.time() - t0},
         "config": asdict(config),
     }
@@ -524,6 +566,14 @@ def results_table(config: Config, s: dict) -> str:
     for k, g in s["ga"].items():
         lines.append(f"| {k} | {_f(g['initial_max'])} | {_f(g['final_max'])} | {_f(g['final_mean'])} | "
                      f"{g['valid_first_gen']:.3f} | {g['generation_max_first_rises']} | {g['sim_steps']} | {g['wall_s']:.0f} |")
+    if s.get("gradient"):
+        gr, ga0 = s["gradient"], s["ga"][next(iter(s["ga"]))]
+        lines += ["", "| tuning (same structured FLCs, same starts) | payoff on the simulator, all cells | reached | steps | wall [s] |",
+                  "|---|---|---|---|---|",
+                  f"| none (structure learning only) | {_f(st['payoff'])} | {st['reached']:.3f} | - | - |",
+                  f"| GA ({next(iter(s['ga']))}) | {_f(tu['payoff'])} | {tu['reached']:.3f} | {ga0['sim_steps'] // s['runs']} simulator steps per run | {ga0['wall_s']:.0f} |",
+                  f"| back-prop (differentiable kinematics) | {_f(gr['eval']['payoff'])} | {gr['eval']['reached']:.3f} | "
+                  f"{gr['model_steps_per_run']} model steps per run | {gr['wall_s']:.0f} |"]
     if s["fsm"]:
         lines += ["", "| attacker FSM (p0 start) | scoring rate | steps to score | fields |", "|---|---|---|---|"]
         for k, v in s["fsm"].items():

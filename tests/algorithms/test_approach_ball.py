@@ -159,3 +159,40 @@ def test_ga_settings_out_of_range_name_the_key():
         load_config(Config, overrides=["ga.generations=-3"])
     with pytest.raises(ConfigError, match=r"fuzzy_q\.stage_episodes"):
         load_config(Config, {"fuzzy_q": {"stage_episodes": [5, 5]}})
+
+
+def test_backprop_kinematics_matches_finite_differences():
+    from fuzzyrl.algorithms.approach_ball import blend_step, rollout, start_poses
+
+    # blend: o = 0.5 lies half-way between forward (0) and forward_left (1)
+    table = torch.zeros(len(CANDIDATES), 3, dtype=torch.float64)
+    table[CANDIDATES.index("forward")] = torch.tensor([0.05, 0.0, 0.0])
+    table[CANDIDATES.index("forward_left")] = torch.tensor([0.035, 0.025, 0.0])
+    torch.testing.assert_close(blend_step(torch.tensor(0.5, dtype=torch.float64), table),
+                               torch.tensor([0.0425, 0.0125, 0.0], dtype=torch.float64))
+    g = torch.Generator().manual_seed(0)
+    table = torch.rand(len(CANDIDATES), 3, generator=g, dtype=torch.float64) * 0.06 - 0.02
+    cons = torch.randint(0, len(CANDIDATES), (2, 45), generator=g)
+    flc = ab_controller(consequents=cons, batch_shape=(2,), learn_mf=True, dtype=torch.float64)
+    cells, _ = start_cells()
+    ball = torch.tensor([0.2, 0.0], dtype=torch.float64)
+    goal = torch.tensor([1.5, 0.0], dtype=torch.float64)
+    # headings +-0.35 (psi = 0 would put the ball bearing exactly on a set's corner)
+    pose = start_poses(cells.double(), torch.tensor([[0, 29, 59, 38]] * 2), ball)
+
+    def f():
+        return rollout(flc, pose, ball, goal, table, 12, PayoffWeights(), 0.02)[0].sum()
+
+    f().backward()
+    grad = flc.input_sets.raw.grad
+    assert bool(torch.isfinite(grad).all()) and int((grad != 0).sum()) >= 30
+    v = torch.randn(grad.shape, generator=g, dtype=torch.float64)
+    eps = 1e-6
+    raw = flc.input_sets.raw
+    with torch.no_grad():
+        raw += eps * v
+        fp = f()
+        raw -= 2 * eps * v
+        fm = f()
+        raw += eps * v
+    assert float((grad * v).sum()) == pytest.approx(float((fp - fm) / (2 * eps)), rel=1e-5)

@@ -28,6 +28,7 @@ from .flc import (
     set_quadruples,
     vote_command,
 )
+from .gradient import GradientParams, blend_step, rollout, start_poses
 from .learner import (
     PARAMETRIZATIONS,
     FuzzyQParams,
@@ -54,5 +55,5 @@ __all__ = [
     "PARAMETRIZATIONS", "FuzzyQParams", "P0GAParams", "PayoffWeights", "backup_stage",
     "final_payoff", "final_terms", "fuzzy_q_batch_update", "gene_bounds", "genes_from_quadruples",
     "normalised_firing", "quadruples_from_genes", "reached", "select_rule_actions", "start_cells",
-    "step_payoff",
+    "step_payoff", "GradientParams", "blend_step", "rollout", "start_poses",
 ]

@@ -143,6 +143,7 @@ def ab_controller(
     *,
     batch_shape: Sequence[int] = (),
     learn_mf: bool = False,
+    dtype: torch.dtype = torch.float32,
 ) -> FuzzyController:
     """The AB controller: full rule grid, Mamdani min, centre of area over the singletons.
 
@@ -154,6 +155,7 @@ def ab_controller(
         learn_mf: the input sets are an ``nn.Parameter`` (constrained increments
             parametrisation) for the gradient-tuned ablation; else raw quadruples (buffer),
             which a GA writes with :func:`set_quadruples`.
+        dtype: parameter dtype.
     """
     inputs = ab_variables(sets)
     grid = full_grid([len(v.terms) for v in inputs])
@@ -162,7 +164,7 @@ def ab_controller(
     rules = RuleBase(grid, consequents=cons)
     return FuzzyController(
         inputs, [_output_variable()], rules, tnorm="min", defuzz="weighted_average",
-        default=COMMAND_AXIS["forward"], batch_shape=batch_shape, learn_mf=learn_mf,
+        default=COMMAND_AXIS["forward"], batch_shape=batch_shape, learn_mf=learn_mf, dtype=dtype,
     )
 
 
