@@ -141,7 +141,7 @@ def integral_defuzzify(name: str, y: Tensor, grid: Tensor) -> Tensor:
         ``[...]``; NaN where the set is empty (as fuzzylite).
     """
     nan = torch.full_like(y[..., 0], math.nan)
-    if name == "Centroid":
+    if name == "Centroid":  # (not a matrix-vector product: its sum order depends on the rows)
         area = y.sum(-1)
         ok = area != 0
         return torch.where(ok, (y * grid).sum(-1) / torch.where(ok, area, torch.ones_like(area)), nan)
@@ -171,17 +171,89 @@ def lock_previous(values: Tensor, previous: Tensor) -> Tensor:
     """fuzzylite's lock-previous: each NaN takes the last non-NaN value before it.
 
     Args:
-        values: ``[N, O]`` outputs in row order; previous: ``[O]`` the value before row 0.
+        values: ``[..., N, O]`` outputs in row order; previous: ``[..., O]`` the value before
+            row 0 (leading dims: independent population members).
 
     Returns:
-        ``[N, O]`` (rows before the first non-NaN take ``previous``).
+        ``[..., N, O]`` (rows before the first non-NaN take ``previous``).
     """
-    n = values.shape[0]
+    n = values.shape[-2]
     idx = torch.arange(n, device=values.device).unsqueeze(-1).expand_as(values)
     idx = torch.where(torch.isnan(values), torch.full_like(idx, -1), idx)
-    last = torch.cummax(idx, dim=0).values
-    filled = torch.gather(values, 0, last.clamp_min(0))
-    return torch.where(last >= 0, filled, previous.to(values.dtype).expand_as(values))
+    last = torch.cummax(idx, dim=-2).values
+    filled = torch.gather(values, -2, last.clamp_min(0))
+    return torch.where(last >= 0, filled, previous.to(values.dtype).unsqueeze(-2).expand_as(values))
+
+
+def _fold_max_tnorm(imp: str, h: Tensor, sets: Tensor) -> Tensor:
+    """``max_k T(h[..., k], sets[k, g])``: ``h [P', N, K']``, ``sets [P', K', G]`` -> ``[P', N, G]``.
+
+    Folded term by term into one ``[P', N, G]`` buffer instead of materialising ``[P', N, K',
+    G]`` (the aggregation's memory traffic is the cost of a Mamdani engine); in place when
+    nothing needs a gradient, for Minimum / AlgebraicProduct (the implications that have an
+    ``out=``).
+    """
+    inplace = not (torch.is_grad_enabled() and (h.requires_grad or sets.requires_grad))
+    op = {"Minimum": torch.minimum, "AlgebraicProduct": torch.mul}.get(imp) if inplace else None
+    y = tmp = None
+    for k in range(h.shape[-1]):
+        hk, sk = h[..., k, None], sets[:, None, k]
+        if op is None:
+            t = norms.tnorm(imp, hk, sk)
+            y = t if y is None else torch.maximum(y, t)
+        elif y is None:
+            y = op(hk, sk)
+        else:
+            tmp = torch.empty_like(y) if tmp is None else tmp
+            op(hk, sk, out=tmp)
+            torch.maximum(y, tmp, out=y)
+    return y
+
+
+# --------------------------------------------------------------------------------------------
+# Constrained parametrisation of the set parameters.
+# --------------------------------------------------------------------------------------------
+
+_IDENTITY, _POSITIVE, _START, _INCREMENT = 0, 1, 2, 3
+_TRANSFORMS = {
+    "Triangle": (_START, _INCREMENT, _INCREMENT),
+    "Trapezoid": (_START, _INCREMENT, _INCREMENT, _INCREMENT),
+    "PiShape": (_START, _INCREMENT, _INCREMENT, _INCREMENT),
+    "Gaussian": (_IDENTITY, _POSITIVE),
+    "Bell": (_IDENTITY, _POSITIVE, _POSITIVE),
+    "Cosine": (_IDENTITY, _POSITIVE),
+    "Spike": (_IDENTITY, _POSITIVE),
+    "GaussianProduct": (_IDENTITY, _POSITIVE, _IDENTITY, _POSITIVE),
+}
+"""Per-slot transform of each kind (others, and sets with an infinite or unordered parameter,
+are stored as they are): ordered breakpoints as the start plus softplus increments, widths,
+standard deviations and Bell slopes through a softplus."""
+_MIN_WIDTH = 1e-6  # increments and widths below this are stored as this
+
+
+def _softplus_inverse(y: Tensor) -> Tensor:
+    y = y.clamp_min(_MIN_WIDTH)
+    return y + torch.log(-torch.expm1(-y))
+
+
+def params_from_raw(raw: Tensor, transform: Tensor) -> Tensor:
+    """``raw [..., V, M, K]`` -> set parameters, always valid where ``transform [V, M, K]`` says.
+
+    Chains (``_START`` then ``_INCREMENT`` slots) begin at slot 0, so one cumulative sum gives
+    ``a, a + sp(r1), a + sp(r1) + sp(r2), ...``; ``_POSITIVE`` slots are ``softplus(raw)``.
+    """
+    sp = torch.nn.functional.softplus(raw)
+    chain = torch.where(transform == _START, raw, torch.where(transform == _INCREMENT, sp, torch.zeros_like(raw)))
+    ordered = torch.cumsum(chain, -1)
+    return torch.where(transform >= _START, ordered, torch.where(transform == _POSITIVE, sp, raw))
+
+
+def raw_from_params(params: Tensor, transform: Tensor) -> Tensor:
+    """Inverse of :func:`params_from_raw` (gaps and widths below 1e-6 are stored as 1e-6)."""
+    gaps = torch.diff(params, dim=-1, prepend=torch.zeros_like(params[..., :1]))
+    inc = _softplus_inverse(gaps)
+    pos = _softplus_inverse(params)
+    return torch.where(transform == _INCREMENT, inc, torch.where(transform == _POSITIVE, pos, params))
 
 
 # --------------------------------------------------------------------------------------------
@@ -204,11 +276,20 @@ class FuzzyEngine(nn.Module):
     Args:
         inputs, outputs: variable descriptions (:class:`InputSpec`, :class:`OutputSpec`).
         blocks: rule blocks in order (:class:`BlockSpec`).
-        learnable: make the set parameters ``params`` an ``nn.Parameter`` (stored as given,
-            not through a constrained transform: keep widths positive yourself).
+        learnable: make the set parameters an ``nn.Parameter`` (``raw_params``).
         dtype: parameter dtype (``torch.float64`` matches fuzzylite to rounding).
+        batch_shape: ``P``, a population of independent engines of the same structure (each
+            its own set parameters and heights, lock-previous state); inputs ``[*P, B, I]``.
+        parametrization: ``"constrained"`` (the default when learnable; P4): ``raw_params``
+            maps to valid sets whatever its value -- Triangle / Trapezoid / PiShape breakpoints
+            as the start plus softplus increments, Gaussian / Cosine / Spike widths and the
+            Bell width and slope and GaussianProduct deviations through a softplus (gaps and
+            widths below 1e-6 are stored as 1e-6; sets with an infinite foot or of other
+            kinds are stored as they are); ``"raw"`` (the default otherwise): ``raw_params``
+            are the parameters.
 
-    ``forward(x: [..., I]) -> [..., O]``.
+    ``forward(x: [*P, ..., I]) -> [*P, ..., O]``; ``params`` reads (and assigns) the
+    constrained parameters ``[*P, V, M, K]``.
     """
 
     def __init__(
@@ -219,8 +300,16 @@ class FuzzyEngine(nn.Module):
         *,
         learnable: bool = False,
         dtype: torch.dtype = torch.float32,
+        batch_shape: Sequence[int] = (),
+        parametrization: str | None = None,
     ):
         super().__init__()
+        self.batch_shape = torch.Size(batch_shape)
+        if parametrization is None:
+            parametrization = "constrained" if learnable else "raw"
+        if parametrization not in ("constrained", "raw"):
+            raise EngineError(f"parametrization {parametrization!r} is not one of 'constrained', 'raw'")
+        self.parametrization = parametrization
         self.inputs, self.outputs, self.blocks = list(inputs), list(outputs), list(blocks)
         if not self.inputs or not self.outputs:
             raise EngineError("an engine needs at least one input and one output variable")
@@ -252,17 +341,42 @@ class FuzzyEngine(nn.Module):
                     raise EngineError(
                         f"term '{t.name}' (Linear): expected {n_in} coefficients (+1 constant), got {len(t.params)}"
                     )
-        params = params.to(dtype)
+        transform = torch.zeros(params.shape, dtype=torch.long)
+        for i, v in enumerate(variables):
+            for j, t in enumerate(v.terms):
+                codes = _TRANSFORMS.get(t.kind)
+                vals = params[i, j, : len(codes)] if codes else None
+                if codes and torch.isfinite(vals).all() and bool((torch.diff(vals) >= 0).all() or codes[0] != _START):
+                    transform[i, j, : len(codes)] = torch.tensor(codes)
+        self.register_buffer("transform", transform)
+        P = self.batch_shape
+        raw = params.to(dtype) if parametrization == "raw" else raw_from_params(params, transform).to(dtype)
+        raw = raw.expand(*P, *raw.shape).clone()
         if learnable:
-            self.params = nn.Parameter(params)
+            self.raw_params = nn.Parameter(raw)
         else:
-            self.register_buffer("params", params)
+            self.register_buffer("raw_params", raw)
         self.register_buffer("kind", kind)
-        self.register_buffer("height", height.to(dtype))
+        self.register_buffer("height", height.to(dtype).expand(*P, *height.shape).clone())
         ranges = torch.tensor([list(v.range) for v in variables], dtype=dtype)
         self.register_buffer("ranges", ranges)
-        self.register_buffer("previous", torch.full((len(self.outputs),), math.nan, dtype=dtype))
+        self.register_buffer("previous", torch.full((*P, len(self.outputs)), math.nan, dtype=dtype))
         self._compile()
+
+    @property
+    def params(self) -> Tensor:
+        """``[*P, V, M, K]`` set parameters in fuzzylite's order (differentiable in ``raw_params``)."""
+        if self.parametrization == "raw":
+            return self.raw_params
+        return params_from_raw(self.raw_params, self.transform)
+
+    @params.setter
+    def params(self, value: Tensor) -> None:
+        """Set the parameters (inverting the constrained transform)."""
+        value = torch.as_tensor(value, dtype=self.raw_params.dtype, device=self.raw_params.device)
+        raw = value if self.parametrization == "raw" else raw_from_params(value, self.transform)
+        with torch.no_grad():
+            self.raw_params.copy_(raw.expand_as(self.raw_params))
 
     # ---------------------------------------------------------------------------------------
     @property
@@ -442,6 +556,7 @@ class FuzzyEngine(nn.Module):
         for a in prog.atoms:
             if a.variable < n_in and a.term is not None and self.kind[a.variable, a.term] == terms.kind_code("Linear"):
                 raise EngineError("a condition on a Linear term")
+        self._prepare()
 
     def _reads(self, r: int) -> set[tuple[int, int]]:
         """(output, term) pairs that rule ``r``'s antecedent reads."""
@@ -461,99 +576,153 @@ class FuzzyEngine(nn.Module):
         return out
 
     # ---------------------------------------------------------------------------------------
-    def _input_memberships(self, x: Tensor) -> Tensor:
-        """``x [N, I]`` -> ``[N, I, M]`` (Function input sets from their formulas)."""
+    # Index tensors, built once: the hot path below has no Python loop over rules, atoms or
+    # conclusions (only over the few distinct hedge chains, norms and term kinds).
+    def _prepare(self) -> None:
+        prog, n_in = self._program, self.num_inputs
+        m = self.kind.shape[1]
+        group_index = {g: q for q, g in enumerate(self._groups)}
+        n_groups = len(self._groups)
+        src = []  # per atom: position in cat([mu.flatten(-2), groups, pad0, nan])
+        n_mu = n_in * m
+        for p in prog.atoms:
+            if p.term is None:
+                src.append(n_mu + n_groups + 1)
+            elif p.variable < n_in:
+                src.append(p.variable * m + p.term)
+            else:
+                q = group_index.get((p.variable - n_in, p.term))
+                src.append(n_mu + (q if q is not None else n_groups))
+        self._chained = any(p.variable >= n_in for p in prog.atoms)
+        self._has_any = any(p.term is None for p in prog.atoms)
+        self.register_buffer("_atom_src", torch.tensor(src, dtype=torch.long), persistent=False)
+        hedge_sets = sorted({p.hedges for p in prog.atoms if p.hedges})
+        self._atom_hedges = [(h, torch.tensor([p.hedges == h for p in prog.atoms])) for h in hedge_sets]
+        self._levels = []
+        for level in prog.levels:
+            combos = sorted({(op, nm) for op, nm, _, _ in level})
+            masks = [(op, nm, torch.tensor([(t[0], t[1]) == (op, nm) for t in level])) for op, nm in combos]
+            self._levels.append((torch.tensor([t[2] for t in level]), torch.tensor([t[3] for t in level]), masks))
+        self.register_buffer("_roots", torch.tensor(prog.roots, dtype=torch.long), persistent=False)
+        self.register_buffer("_conc_rule", torch.tensor([c[0] for c in self._conclusions]), persistent=False)
+        conc_hedges = sorted({c[3] for c in self._conclusions if c[3]})
+        self._conc_hedges = [(h, torch.tensor([c[3] == h for c in self._conclusions])) for h in conc_hedges]
+        self._wave_masks = [torch.tensor([lo <= c[0] < hi for c in self._conclusions]) for lo, hi in self._waves]
+        outs = [self.outputs[o] for o, _ in self._groups]
+        names = [o.aggregation or "UnboundedSum" for o in outs]
+        self._agg_masks = [(nm, torch.tensor([n == nm for n in names])) for nm in sorted(set(names))]
+        self._out_groups = [[g for g, (oo, _) in enumerate(self._groups) if oo == o] for o in range(self.num_outputs)]
+        self._in_lock = torch.tensor([v.lock_range for v in self.inputs])
+
+    def _flat(self, t: Tensor, tail: int) -> Tensor:
+        """A ``[*P, ...tail dims]`` tensor as ``[P', 1, ...tail]`` (P' = prod(P), 1 without P)."""
+        lead = t.shape[: t.dim() - tail]
+        return t.reshape(math.prod(lead) if lead else 1, 1, *t.shape[t.dim() - tail :])
+
+    def _input_memberships(self, x: Tensor, params: Tensor, height: Tensor) -> Tensor:
+        """``x [P', N, I]`` -> ``[P', N, I, M]`` (Function input sets from their formulas)."""
         n_in = self.num_inputs
-        mu = terms.evaluate(x, self.params[:n_in], self.kind[:n_in], self.height[:n_in])
+        mu = terms.evaluate(x, params[:, :, :n_in], self.kind[:n_in], height[:, :, :n_in])
         for (i, j), f in self._formulas.items():
             if i < n_in:
-                env = {v.name: x[:, q] for q, v in enumerate(self.inputs)}
-                env["x"] = x[:, i]
-                val = f(env).expand(x.shape[0]).to(mu.dtype)
-                mask = torch.zeros(mu.shape[1:], dtype=torch.bool, device=x.device)
+                env = {v.name: x[..., q] for q, v in enumerate(self.inputs)}
+                env["x"] = x[..., i]
+                val = f(env).expand(x.shape[:-1]).to(mu.dtype)
+                mask = torch.zeros(mu.shape[-2:], dtype=torch.bool, device=x.device)
                 mask[i, j] = True
-                mu = torch.where(mask, val[:, None, None], mu)
+                mu = torch.where(mask, val[..., None, None], mu)
         return mu
 
     def _group_degrees(self, d: Tensor) -> Tensor:
-        """``d [N, C]`` conclusion degrees -> ``[N, G]`` per concluded (output, term), folded with
-        the output's aggregation (UnboundedSum where it has none, as fuzzylite)."""
-        padded = torch.cat([d, torch.zeros_like(d[:, :1])], -1)
-        picked = padded[:, self._group_table]  # [N, G, L]
-        outs = [self.outputs[o] for o, _ in self._groups]
-        names = [o.aggregation or "UnboundedSum" for o in outs]
-        res = torch.zeros(d.shape[0], len(self._groups), dtype=d.dtype, device=d.device)
-        for name in sorted(set(names)):
-            mask = torch.tensor([n == name for n in names], device=d.device)
-            res = torch.where(mask, norms.snorm_reduce(name, picked, -1), res)
+        """``d [P', N, C]`` conclusion degrees -> ``[P', N, G]`` per concluded (output, term),
+        folded with the output's aggregation (UnboundedSum where it has none, as fuzzylite)."""
+        if self._group_table.shape[1] == 1:  # each (output, term) concluded once: no fold
+            return d[..., self._group_table[:, 0]]
+        padded = torch.cat([d, torch.zeros_like(d[..., :1])], -1)
+        picked = padded[..., self._group_table]  # [P', N, G, L]
+        res = None
+        for name, mask in self._agg_masks:
+            val = norms.snorm_reduce(name, picked, -1)
+            res = val if res is None else torch.where(mask.to(d.device), val, res)
         return res
 
     def _firing(self, mu: Tensor) -> Tensor:
-        """Conclusion degrees ``[N, C]`` from input memberships ``[N, I, M]``."""
-        prog, n_in = self._program, self.num_inputs
-        n = mu.shape[0]
-        n_c = len(self._conclusions)
-        d = torch.zeros(n, n_c, dtype=mu.dtype, device=mu.device)
-        group_index = {g: q for q, g in enumerate(self._groups)}
-        roots = torch.tensor(prog.roots, device=mu.device)
-        for start, stop in self._waves:
-            groups = self._group_degrees(d) if len(self._waves) > 1 or start > 0 else None
-            cols = []
-            for p in prog.atoms:
-                if p.term is None:
-                    v = torch.full((n,), math.nan, dtype=mu.dtype, device=mu.device)
-                elif p.variable < n_in:
-                    v = mu[:, p.variable, p.term]
-                else:
-                    q = group_index.get((p.variable - n_in, p.term))
-                    v = groups[:, q] if (q is not None and groups is not None) else torch.zeros(n, dtype=mu.dtype, device=mu.device)
-                cols.append(_apply_hedges(p.hedges, v))
-            table = torch.stack(cols, -1)
-            for level in prog.levels:
-                left = table[:, [t[2] for t in level]]
-                right = table[:, [t[3] for t in level]]
-                out = torch.zeros_like(left)
-                combos = sorted({(op, nm) for op, nm, _, _ in level})
-                for op, nm in combos:
-                    mask = torch.tensor([(t[0], t[1]) == (op, nm) for t in level], device=mu.device)
+        """Conclusion degrees ``[P', N, C]`` from input memberships ``[P', N, I, M]``."""
+        flat = mu.flatten(-2)
+        dev = mu.device
+        d = None
+        for w_i in range(len(self._waves)):
+            parts = [flat]
+            if self._chained or self._has_any:
+                lead = flat.shape[:-1]
+                groups = (self._group_degrees(d) if d is not None
+                          else torch.zeros(*lead, len(self._groups), dtype=flat.dtype, device=dev))  # fmt: skip
+                pad = torch.zeros(*lead, 1, dtype=flat.dtype, device=dev)
+                parts += [groups, pad, torch.full_like(pad, math.nan)]
+            source = torch.cat(parts, -1) if len(parts) > 1 else flat
+            table = source[..., self._atom_src]  # [P', N, A]
+            for hedges, mask in self._atom_hedges:
+                table = torch.where(mask.to(dev), _apply_hedges(hedges, table), table)
+            for left_idx, right_idx, masks in self._levels:
+                left, right = table[..., left_idx.to(dev)], table[..., right_idx.to(dev)]
+                out = None
+                for op, nm, mask in masks:
                     val = norms.tnorm(nm, left, right) if op == "and" else norms.snorm(nm, left, right)
-                    out = torch.where(mask, val, out)
+                    out = val if out is None else torch.where(mask.to(dev), val, out)
                 table = torch.cat([table, out], -1)
-            w = table[:, roots] * self.rule_weights  # [N, R]
-            new = torch.stack(
-                [_apply_hedges(hs, w[:, r]) for (r, _, _, hs) in self._conclusions], -1
-            )
-            in_wave = torch.tensor([start <= r < stop for (r, _, _, _) in self._conclusions], device=mu.device)
-            d = torch.where(in_wave, new, d)
+            w = table[..., self._roots] * self.rule_weights  # [P', N, R]
+            new = w[..., self._conc_rule]  # [P', N, C]
+            for hedges, mask in self._conc_hedges:
+                new = torch.where(mask.to(dev), _apply_hedges(hedges, new), new)
+            if len(self._waves) > 1:  # later waves' conclusions are 0 until their wave runs
+                new = torch.where(self._wave_masks[w_i].to(dev), new, torch.zeros_like(new) if d is None else d)
+            d = new
         return d
 
-    def _integral(self, o: int, d: Tensor) -> Tensor:
+    def _integral(self, o: int, d: Tensor, params: Tensor, height: Tensor) -> Tensor:
         out = self.outputs[o]
         v = self.num_inputs + o
         lo, hi = out.range
         res = int(out.resolution)
-        grid = lo + (torch.arange(res, dtype=d.dtype, device=d.device) + 0.5) * ((hi - lo) / res)
-        mu = terms.evaluate(grid[:, None], self.params[v : v + 1], self.kind[v : v + 1], self.height[v : v + 1])[:, 0]
+        dev = d.device
+        cs = self._out_conclusions[o]
+        if not cs:
+            return torch.full(d.shape[:-1], math.nan, dtype=d.dtype, device=dev)
+        grid = lo + (torch.arange(res, dtype=d.dtype, device=dev) + 0.5) * ((hi - lo) / res)
+        # the output's sets on the grid: [P', G, M] -> [P', M, G]
+        mu = terms.evaluate(grid[None, :, None], params[:, :, v : v + 1], self.kind[v : v + 1], height[:, :, v : v + 1])[:, :, 0]
         for (vv, j), f in self._formulas.items():
             if vv == v:
                 col = f({"x": grid}).expand(res).to(mu.dtype)
-                mu = torch.where(torch.arange(mu.shape[-1], device=d.device) == j, col[:, None], mu)
-        mu = mu.T  # [M, G]
-        cs = self._out_conclusions[o]
-        imp = next(self.blocks[self._block_of(self._conclusions[c][0])].implication for c in cs) if cs else "Minimum"
-        if not cs:
-            return torch.full((d.shape[0],), math.nan, dtype=d.dtype, device=d.device)
-        agg = out.aggregation
+                mu = torch.where(torch.arange(mu.shape[-1], device=dev) == j, col[:, None], mu)
+        mu = mu.transpose(-1, -2)
+        imp = self.blocks[self._block_of(self._conclusions[cs[0]][0])].implication
+        agg, name = out.aggregation, out.defuzzifier
         if agg == "Maximum":
-            # t-norms are monotone, so max_c T(d_c, mu_k) = T(max_{c -> k} d_c, mu_k): group first
-            q = [g for g, (oo, _) in enumerate(self._groups) if oo == o]
-            h = self._group_degrees(d)[:, q]  # [N, K']
-            sets = mu[[self._groups[g][1] for g in q]]  # [K', G]
-            y = norms.tnorm(imp, h[:, :, None], sets).amax(1)
+            # t-norms are monotone, so max_c T(d_c, mu_k) = T(max_{c -> k} d_c, mu_k): group
+            # first, then fold the K' concluded terms into one [P', N, G] buffer
+            q = self._out_groups[o]
+            a = self._group_degrees(d)[..., q]  # [P', N, K']
+            sets = mu[:, [self._groups[g][1] for g in q]]  # [P', K', G]
+
+            def run(a_: Tensor) -> Tensor:
+                return integral_defuzzify(name, _fold_max_tnorm(imp, a_, sets), grid)
         else:
-            t_idx = [self._conclusions[c][2] for c in cs]
-            y = norms.snorm_reduce(agg, norms.tnorm(imp, d[:, cs, None], mu[t_idx]), 1)
-        return integral_defuzzify(out.defuzzifier, y, grid)
+            a = d[..., cs]  # [P', N, C']
+            sets = mu[:, [self._conclusions[c][2] for c in cs]]  # [P', C', G]
+
+            def run(a_: Tensor) -> Tensor:
+                y = norms.snorm_reduce(agg, norms.tnorm(imp, a_[..., None], sets[:, None]), -2)
+                return integral_defuzzify(name, y, grid)
+
+        # Row tiles when nothing needs a gradient: the aggregated set [P', N, G] is the cost of
+        # a Mamdani engine, and a tile of 2^17 values (1 MiB in float64, the L2 of the benchmark machine) stays in cache (each tile is one vectorised
+        # pass over all its rows and grid points; the tile count is N / rows, not N).
+        n = a.shape[1]
+        rows = max(1, (1 << 17) // (res * a.shape[0]))
+        if n <= rows or (torch.is_grad_enabled() and (a.requires_grad or sets.requires_grad)):
+            return run(a)
+        return torch.cat([run(a[:, i : i + rows]) for i in range(0, n, rows)], 1)
 
     def _block_of(self, r: int) -> int:
         count = 0
@@ -563,34 +732,35 @@ class FuzzyEngine(nn.Module):
                 return b
         raise IndexError(r)
 
-    def _weighted(self, o: int, d: Tensor, env: dict[str, Tensor]) -> Tensor:
+    def _weighted(self, o: int, d: Tensor, env: dict[str, Tensor], params: Tensor, height: Tensor) -> Tensor:
         out = self.outputs[o]
         v = self.num_inputs + o
-        q = [g for g, (oo, _) in enumerate(self._groups) if oo == o]
-        n = d.shape[0]
+        q = self._out_groups[o]
         if not q:
-            return torch.full((n,), math.nan, dtype=d.dtype, device=d.device)
-        g = self._group_degrees(d)[:, q]  # [N, K']
+            return torch.full(d.shape[:-1], math.nan, dtype=d.dtype, device=d.device)
+        g = self._group_degrees(d)[..., q]  # [P', N, K']
         t_idx = [self._groups[gg][1] for gg in q]
-        p = self.params[v, t_idx]  # [K', K]
+        p = params[:, :, v, t_idx]  # [P', 1, K', K]
         kd = self.kind[v, t_idx]
-        h = self.height[v, t_idx]
+        h = height[:, :, v, t_idx]  # [P', 1, K']
         wt = self._weighted_type[o]
         if wt == "Tsukamoto":
             z = terms.tsukamoto(g, p, kd, h)
         else:
-            z = terms.evaluate(g, p[:, None, :], kd[:, None], h[:, None])[..., 0]  # term.membership(w)
             lin = kd == terms.kind_code("Linear")
-            if bool(lin.any()):
-                x = env["__inputs__"]  # [N, I]
-                n_in = self.num_inputs
-                zl = x @ p[:, :n_in].T + p[:, n_in]  # missing constant is a zero pad
-                z = torch.where(lin, zl, z)
+            n_in = self.num_inputs
+            if bool(lin.all()):  # TSK-1: z = x . c + k, one matmul
+                z = env["__inputs__"] @ p[:, 0, :, :n_in].transpose(-1, -2) + p[..., n_in]
+            else:
+                z = terms.evaluate(g, p[..., None, :], kd[:, None], h[..., None])[..., 0]  # term.membership(w)
+                if bool(lin.any()):
+                    zl = env["__inputs__"] @ p[:, 0, :, :n_in].transpose(-1, -2) + p[..., n_in]
+                    z = torch.where(lin, zl, z)
             for col, t in enumerate(t_idx):
                 f = self._formulas.get((v, t))
                 if f is not None:
-                    val = f({**env, "x": g[:, col]}).expand(n).to(z.dtype)
-                    z = torch.where(torch.arange(len(t_idx), device=d.device) == col, val[:, None], z)
+                    val = f({**env, "x": g[..., col]}).expand(g.shape[:-1]).to(z.dtype)
+                    z = torch.where(torch.arange(len(t_idx), device=d.device) == col, val[..., None], z)
         den = g.sum(-1)
         ok = den != 0
         safe = torch.where(ok, den, torch.ones_like(den))
@@ -600,28 +770,40 @@ class FuzzyEngine(nn.Module):
         return torch.where(ok, val, torch.full_like(val, math.nan))
 
     def forward(self, x: Tensor, *, update_state: bool = True) -> Tensor:
-        """``x: [..., I] -> [..., O]`` (leading dims flattened in row order for lock-previous).
+        """``x: [*P, ..., I] -> [*P, ..., O]`` (each member's rows flattened in order for
+        lock-previous).
 
-        ``update_state``: store the last row's outputs in ``previous`` (lock-previous outputs).
+        ``update_state``: store each member's last row of outputs in ``previous [*P, O]``
+        (lock-previous outputs).
         """
         if x.shape[-1] != self.num_inputs:
             raise ValueError(f"input must be [..., I={self.num_inputs}], got {tuple(x.shape)}")
+        P = self.batch_shape
+        if len(P) and tuple(x.shape[: len(P)]) != tuple(P):
+            raise ValueError(f"input must be [*P={tuple(P)}, ..., I], got {tuple(x.shape)}")
         lead = x.shape[:-1]
-        x = x.reshape(-1, self.num_inputs).to(self.params.dtype)
+        n_p = math.prod(P) if len(P) else 1
+        x = x.reshape(n_p, -1, self.num_inputs).to(self.raw_params.dtype)
+        params = self._flat(self.params, 3)  # [P', 1, V, M, K]
+        height = self._flat(self.height, 2)  # [P', 1, V, M]
         n_in = self.num_inputs
-        lock = torch.tensor([v.lock_range for v in self.inputs], device=x.device)
+        lock = self._in_lock.to(x.device)
         if bool(lock.any()):
             clipped = torch.minimum(torch.maximum(x, self.ranges[:n_in, 0]), self.ranges[:n_in, 1])
             x = torch.where(lock & ~torch.isnan(x), clipped, x)
-        mu = self._input_memberships(x)
+        mu = self._input_memberships(x, params, height)
         d = self._firing(mu)
-        env = {v.name: x[:, i] for i, v in enumerate(self.inputs)}
+        env = {v.name: x[..., i] for i, v in enumerate(self.inputs)}
         env["__inputs__"] = x
+        previous = self.previous.reshape(n_p, self.num_outputs)
         values = []
         for o, out in enumerate(self.outputs):
-            y = self._integral(o, d) if out.defuzzifier in INTEGRAL else self._weighted(o, d, env)
+            if out.defuzzifier in INTEGRAL:
+                y = self._integral(o, d, params, height)
+            else:
+                y = self._weighted(o, d, env, params, height)
             if out.lock_previous:
-                y = lock_previous(y[:, None], self.previous[o : o + 1])[:, 0]
+                y = lock_previous(y[..., None], previous[:, o : o + 1])[..., 0]
             if not math.isnan(out.default):
                 y = torch.where(torch.isnan(y), torch.full_like(y, out.default), y)
             if out.lock_range:
@@ -629,10 +811,10 @@ class FuzzyEngine(nn.Module):
                 y = torch.where(torch.isnan(y), y, y.clamp(lo, hi))
             env[out.name] = y
             values.append(y)
-        y = torch.stack(values, -1)
-        if update_state and y.shape[0] > 0:
+        y = torch.stack(values, -1)  # [P', N, O]
+        if update_state and y.shape[1] > 0:
             with torch.no_grad():
-                self.previous.copy_(y[-1].detach())
+                self.previous.copy_(y[:, -1].detach().reshape(self.previous.shape))
         return y.reshape(*lead, self.num_outputs)
 
     def extra_repr(self) -> str:

@@ -140,7 +140,8 @@ def load_fll(
             engine fits it, else the general engine.
         **options: passed to :class:`FuzzyController` (``batch_shape``, ``learn_mf``,
             ``learn_output_mf``, ``learn_consequents``); ``tnorm``, ``defuzz`` and ``default``
-            come from the file. The general engine takes ``learnable`` only.
+            come from the file. The general engine takes ``learnable``, ``batch_shape`` and
+            ``parametrization`` (:class:`~fuzzyrl.fuzzy.engine.FuzzyEngine`).
 
     ``default: nan`` (fuzzylite's "no output") becomes ``default=0``: fuzzyrl never returns
     NaN. Where no rule fires fuzzylite returns NaN and fuzzyrl returns 0 (and
@@ -172,13 +173,14 @@ def load_fll(
 
 def _general(sections, dtype, options, centroid, resolution) -> FuzzyEngine:
     """The general engine; the controller-only options are an error."""
-    bad = sorted(set(options) - {"learnable"})
+    bad = sorted(set(options) - {"learnable", "batch_shape", "parametrization"})
     if centroid is not None or resolution is not None:
         bad += [k for k, v in (("centroid", centroid), ("resolution", resolution)) if v is not None]
     if bad:
         raise TypeError(f"load_fll: {', '.join(bad)} only apply to engine='controller' (the general "
-                        "engine takes learnable=, and each output's resolution from the file)")
-    return engine_from_sections(sections, dtype=dtype, learnable=bool(options.get("learnable", False)))
+                        "engine takes learnable=, batch_shape=, parametrization=, and each output's "
+                        "resolution from the file)")  # fmt: skip
+    return engine_from_sections(sections, dtype=dtype, **options)
 
 
 def _controller(sections, dtype, centroid, resolution, options) -> FuzzyController:

@@ -209,7 +209,9 @@ def _parse_rule(entry: _Entry, inputs, outputs):
     return RuleSpec(antecedent, tuple(conclusions), weight)
 
 
-def engine_from_sections(sections: list[_Section], *, dtype: torch.dtype, learnable: bool = False) -> FuzzyEngine:
+def engine_from_sections(
+    sections: list[_Section], *, dtype: torch.dtype, learnable: bool = False, batch_shape=(), parametrization=None
+) -> FuzzyEngine:
     """Build the general engine from parsed FLL sections (errors name line and keyword)."""
     ins = [s for s in sections if s.kind == "InputVariable"]
     outs = [s for s in sections if s.kind == "OutputVariable"]
@@ -271,6 +273,7 @@ def engine_from_sections(sections: list[_Section], *, dtype: torch.dtype, learna
         rules = tuple(_parse_rule(e, inputs, outputs) for e in b.rules)
         specs.append((b, BlockSpec(rules, conj, disj, imp)))
     try:
-        return FuzzyEngine(inputs, outputs, [s for _, s in specs], learnable=learnable, dtype=dtype)
+        return FuzzyEngine(inputs, outputs, [s for _, s in specs], learnable=bool(learnable), dtype=dtype,
+                           batch_shape=batch_shape, parametrization=parametrization)  # fmt: skip
     except EngineError as err:
         raise FllError(str(err)) from None

@@ -245,25 +245,34 @@ def evaluate(x: Tensor, params: Tensor, kind: Tensor, height: Tensor) -> Tensor:
     """
     xe = x.unsqueeze(-1)
     shape = torch.broadcast_shapes(xe.shape, params.shape[:-1])
-    mu = torch.zeros(shape, dtype=params.dtype, device=params.device)
+    codes = torch.unique(kind).tolist()
     benign = torch.arange(1, params.shape[-1] + 1, dtype=params.dtype, device=params.device)
-    constant = torch.zeros_like(mu, dtype=torch.bool)
-    for code in torch.unique(kind).tolist():
+    mu = None
+    for code in codes:
         if code < 0:
             continue
         name = KINDS[code]
         if name in ("Linear", "Function"):
             continue  # consequent-only: evaluated by the engine
+        if len(codes) == 1:  # one kind everywhere: no masking (the common engine)
+            mu = _shape(name, xe, params).expand(shape)
+            continue
         mine = kind == code
         # other kinds' (and padding) parameters replaced by a benign set, so no branch of
         # this kind's formula sees a zero width: gradients stay finite everywhere
         p = torch.where(mine.unsqueeze(-1), params, benign)
-        mu = torch.where(mine, _shape(name, xe, p), mu)
-        if name == "Constant":
-            constant = constant | mine
-    mu = mu * height
-    nan = torch.isnan(xe) & ~constant  # fuzzylite: a Constant ignores x, NaN included
-    return torch.where(nan, torch.full_like(mu, math.nan), mu)
+        val = _shape(name, xe, p)
+        mu = torch.where(mine, val, torch.zeros_like(val) if mu is None else mu)
+    if mu is None:
+        mu = torch.zeros(shape, dtype=params.dtype, device=params.device)
+    elif len(codes) > 1 or codes[0] < 0:
+        mu = torch.where(kind >= 0, mu, torch.zeros_like(mu))  # padding (and Linear/Function) 0
+    if height.requires_grad or not bool((height == 1).all()):
+        mu = mu * height
+    if bool(torch.isnan(x).any()):
+        constant = kind == KINDS.index("Constant")  # fuzzylite: a Constant ignores x, NaN included
+        mu = torch.where(torch.isnan(xe) & ~constant, torch.full_like(mu, math.nan), mu)
+    return mu
 
 
 def tsukamoto(y: Tensor, params: Tensor, kind: Tensor, height: Tensor) -> Tensor:

@@ -289,7 +289,7 @@ def test_engine_gradients_through_centroid_and_tsk1():
         x = torch.rand(64, 2, dtype=F64, generator=torch.Generator().manual_seed(1))
         y = eng(x)
         torch.nan_to_num(y, nan=0.0).sum().backward()
-        g = eng.params.grad
+        g = eng.raw_params.grad
         assert torch.isfinite(g).all()
         used = eng.kind >= 0
         moved = (g.abs().sum(-1) > 0) | (eng.kind == terms.kind_code("Function"))
@@ -334,7 +334,7 @@ def test_general_engine_refusals_name_the_feature():
     with pytest.raises(FllError, match="disjunction: none"):
         load_fll(TSK1.replace("disjunction: AlgebraicSum", "disjunction: none"), engine="general")
     with pytest.raises(TypeError, match="only apply to engine='controller'"):
-        load_fll(TSK1, batch_shape=(3,))
+        load_fll(TSK1, learn_mf=True)
 
 
 def test_kernel_refuses_the_general_engine():
@@ -343,3 +343,75 @@ def test_kernel_refuses_the_general_engine():
 
     with pytest.raises(TypeError, match="ControllerKernel compiles a FuzzyController, not a FuzzyEngine"):
         ControllerKernel(load_fll(TSK1))
+
+
+# --------------------------------------------------------------------------------------------
+# Population (batch_shape) and the constrained parametrisation.
+# --------------------------------------------------------------------------------------------
+
+POPULATION_CASES = {
+    "mamdani": random_engine(5, "Minimum", "Maximum", "Minimum", "Maximum", "Centroid"),
+    "mamdani_sum": random_engine(6, "AlgebraicProduct", "AlgebraicSum", "AlgebraicProduct", "AlgebraicSum", "Bisector"),
+    "tsk1": TSK1.replace("  default: nan\n  term: f1", "  default: nan\n  lock-previous: true\n  term: f1"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(POPULATION_CASES))
+def test_population_batched_equals_loop(case):
+    """P = (2, 3) engines with different sets on [*P, B, I] inputs == each member alone (bit
+    for bit, NaN in the same places, lock-previous state per member)."""
+    text = POPULATION_CASES[case]
+    pop = load_fll(text, dtype=F64, engine="general", batch_shape=(2, 3), learnable=True)
+    gen = torch.Generator().manual_seed(3)
+    with torch.no_grad():
+        pop.raw_params.add_(0.2 * torch.randn(pop.raw_params.shape, dtype=F64, generator=gen))
+    x = torch.rand(2, 3, 50, 2, dtype=F64, generator=gen) * 1.2 - 0.1
+    x[0, 1, 7] = math.nan
+    with torch.no_grad():
+        batched = pop(x)
+    assert batched.shape == (2, 3, 50, pop.num_outputs)
+    for i in range(2):
+        for j in range(3):
+            one = load_fll(text, dtype=F64, engine="general", learnable=True)
+            with torch.no_grad():
+                one.raw_params.copy_(pop.raw_params[i, j])
+                alone = one(x[i, j])
+            assert torch.equal(torch.nan_to_num(batched[i, j], nan=-9.0), torch.nan_to_num(alone, nan=-9.0)), (i, j)
+            assert torch.equal(torch.nan_to_num(pop.previous[i, j], nan=-9.0), torch.nan_to_num(one.previous, nan=-9.0))
+    with pytest.raises(ValueError, match=r"\[\*P=\(2, 3\), \.\.\., I\]"):
+        pop(x[0])
+
+
+def test_constrained_parametrisation_keeps_sets_valid_and_grads_reach_raw():
+    """Any raw value is a valid engine: ordered Triangle / Trapezoid / PiShape breakpoints and
+    positive Gaussian / Bell / Cosine / Spike / GaussianProduct widths; loading keeps the file's
+    values (to rounding); every used set's raw parameters receive a finite, non-zero gradient."""
+    text = random_engine(2, "Minimum", "Maximum", "AlgebraicProduct", "AlgebraicSum", "Centroid")
+    plain = load_fll(text, dtype=F64, engine="general")
+    eng = load_fll(text, dtype=F64, engine="general", learnable=True, batch_shape=(4,))
+    assert eng.parametrization == "constrained" and eng.raw_params.shape == (4, *plain.params.shape)
+    constrained = (eng.transform != 0).any(-1)
+    assert constrained.any()
+    # at load, the constrained parameters are the file's (gaps and widths of at least 1e-6)
+    torch.testing.assert_close(eng.params[2], plain.params, rtol=0, atol=1e-12)
+    x = torch.rand(4, 64, 2, dtype=F64, generator=torch.Generator().manual_seed(1))
+    y = eng(x)
+    torch.nan_to_num(y, nan=0.0).sum().backward()
+    g = eng.raw_params.grad
+    assert torch.isfinite(g).all()
+    used = (eng.kind >= 0) & (eng.kind != terms.kind_code("Function"))
+    moved = g.abs().sum(-1) > 0  # [4, V, M]
+    assert moved[:, used].float().mean() > 0.7
+    with torch.no_grad():
+        eng.raw_params.normal_(0.0, 5.0, generator=torch.Generator().manual_seed(0))
+    p = eng.params
+    for code, name in ((terms.kind_code(k), k) for k in ("Triangle", "Trapezoid", "PiShape")):
+        sel = (eng.kind == code) & constrained
+        n = terms.ARITY[name]
+        assert (p[:, sel][..., 1:n] >= p[:, sel][..., : n - 1]).all()
+    for name, slots in (("Gaussian", [1]), ("Bell", [1, 2]), ("Cosine", [1]), ("Spike", [1]), ("GaussianProduct", [1, 3])):
+        sel = (eng.kind == terms.kind_code(name)) & constrained
+        assert (p[:, sel][..., slots] > 0).all()
+    # assigning params inverts the transform
+    eng.params = plain.params
+    torch.testing.assert_close(eng.params[0], plain.params, rtol=0, atol=1e-12)

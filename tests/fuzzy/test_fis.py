@@ -232,10 +232,13 @@ def test_controller_where_it_fits_and_controller_export():
 
 def test_learned_parameters_are_written():
     eng = load_fis(DATA / "sugeno_linear.fis", dtype=F64, engine="general", learnable=True)
-    with torch.no_grad():
-        eng.params[0, 0, 1] += 0.125  # Bell width 0.3 -> 0.425
+    p = eng.params.detach().clone()
+    p[0, 0, 1] += 0.125  # Bell width 0.3 -> 0.425 (assigned through the softplus transform)
+    eng.params = p
     text = dump_fis(eng)
-    assert "MF1='lo':'gbellmf',[0.425 2 0]" in text
+    line = next(ln for ln in text.splitlines() if ln.startswith("MF1='lo':'gbellmf'"))
+    a, b, c = (float(v) for v in line.split("[")[1].rstrip("]").split())
+    assert (a, b, c) == pytest.approx((0.425, 2.0, 0.0), abs=1e-12)  # through softplus and back
     x = torch.tensor(_inputs([(0, 1), (0, 1)], seed=3))
     assert _same(load_fis(text, dtype=F64)(x).numpy(), eng(x).detach().numpy())
 
