@@ -14,7 +14,8 @@
 
 A trainer is a module ``fuzzyrl.trainers.<name>`` with a ``Config`` dataclass and
 ``train(config, run) -> dict``; optional ``evaluate(run, map=None) -> dict`` and
-``export(run) -> list[Path]``. A YAML preset names its trainer in its ``trainer:`` key.
+``export(run) -> list[Path]``; for ``fuzzyrl sweep``, the ``SWEEP_*`` names and ``sweep_*``
+functions :mod:`fuzzyrl.sweep` describes. A YAML preset names its trainer in its ``trainer:`` key.
 """
 
 from __future__ import annotations
