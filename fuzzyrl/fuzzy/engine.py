@@ -186,18 +186,18 @@ def lock_previous(values: Tensor, previous: Tensor) -> Tensor:
 
 
 def _fold_max_tnorm(imp: str, h: Tensor, sets: Tensor) -> Tensor:
-    """``max_k T(h[..., k], sets[k, g])``: ``h [P', N, K']``, ``sets [P', K', G]`` -> ``[P', N, G]``.
+    """``max_k T(h[k], sets[:, k])``: ``h [K', P', N]``, ``sets [P', K', G]`` -> ``[P', N, G]``.
 
-    Folded term by term into one ``[P', N, G]`` buffer instead of materialising ``[P', N, K',
+    Folded term by term into one ``[P', N, G]`` buffer instead of materialising ``[K', P', N,
     G]`` (the aggregation's memory traffic is the cost of a Mamdani engine); in place when
-    nothing needs a gradient, for Minimum / AlgebraicProduct (the implications that have an
+    nothing needs a gradient, for Minimum / AlgebraicProduct (the implications with an
     ``out=``).
     """
     inplace = not (torch.is_grad_enabled() and (h.requires_grad or sets.requires_grad))
     op = {"Minimum": torch.minimum, "AlgebraicProduct": torch.mul}.get(imp) if inplace else None
     y = tmp = None
-    for k in range(h.shape[-1]):
-        hk, sk = h[..., k, None], sets[:, None, k]
+    for k in range(h.shape[0]):
+        hk, sk = h[k, :, :, None], sets[:, None, k]
         if op is None:
             t = norms.tnorm(imp, hk, sk)
             y = t if y is None else torch.maximum(y, t)
@@ -613,69 +613,90 @@ class FuzzyEngine(nn.Module):
         self._agg_masks = [(nm, torch.tensor([n == nm for n in names])) for nm in sorted(set(names))]
         self._out_groups = [[g for g, (oo, _) in enumerate(self._groups) if oo == o] for o in range(self.num_outputs)]
         self._in_lock = torch.tensor([v.lock_range for v in self.inputs])
+        # identity gathers skipped (each a full copy of [rows, P', N]): rules whose roots are
+        # the last level's nodes in order, one conclusion per rule, one per concluded term
+        n_nodes = sum(len(lv) for lv in prog.levels)
+        last = len(prog.atoms) + n_nodes - (len(prog.levels[-1]) if prog.levels else 0)
+        self._roots_are_last_level = bool(prog.levels) and prog.roots == list(range(last, last + len(prog.levels[-1])))
+        self._conc_identity = [c[0] for c in self._conclusions] == list(range(len(prog.roots)))
+        self._groups_identity = self._group_table.shape[1] == 1 and self._group_table[:, 0].tolist() == list(
+            range(len(self._conclusions)))
+        self._unit_weights = all(w == 1.0 for w in self._rule_weights)
 
     def _flat(self, t: Tensor, tail: int) -> Tensor:
         """A ``[*P, ...tail dims]`` tensor as ``[P', 1, ...tail]`` (P' = prod(P), 1 without P)."""
         lead = t.shape[: t.dim() - tail]
         return t.reshape(math.prod(lead) if lead else 1, 1, *t.shape[t.dim() - tail :])
 
-    def _input_memberships(self, x: Tensor, params: Tensor, height: Tensor) -> Tensor:
-        """``x [P', N, I]`` -> ``[P', N, I, M]`` (Function input sets from their formulas)."""
+    # Layout: the hot path keeps the dim it picks from first -- memberships [I * M, P', N],
+    # atom / node / rule / conclusion degrees [A | R | C, P', N] -- so that every gather is an
+    # ``index_select`` of whole contiguous rows and every per-rule mask is ``[L, 1, 1]``.
+    def _input_memberships(self, xt: Tensor, params: Tensor, height: Tensor) -> Tensor:
+        """``xt [I, P', N]`` -> ``[I * M, P', N]`` (Function input sets from their formulas).
+        ``params [P', 1, V, M, K]``, ``height [P', 1, V, M]``."""
         n_in = self.num_inputs
-        mu = terms.evaluate(x, params[:, :, :n_in], self.kind[:n_in], height[:, :, :n_in])
+        pt = params[:, 0, :n_in].permute(1, 2, 0, 3).unsqueeze(-2)  # [I, M, P', 1, K]
+        ht = height[:, 0, :n_in].permute(1, 2, 0).unsqueeze(-1)  # [I, M, P', 1]
+        mu = terms.evaluate_broadcast(xt[:, None], pt, self.kind[:n_in, :, None, None], ht)  # [I, M, P', N]
         for (i, j), f in self._formulas.items():
             if i < n_in:
-                env = {v.name: x[..., q] for q, v in enumerate(self.inputs)}
-                env["x"] = x[..., i]
-                val = f(env).expand(x.shape[:-1]).to(mu.dtype)
-                mask = torch.zeros(mu.shape[-2:], dtype=torch.bool, device=x.device)
+                env = {v.name: xt[q] for q, v in enumerate(self.inputs)}
+                env["x"] = xt[i]
+                val = f(env).expand(xt.shape[1:]).to(mu.dtype)
+                mask = torch.zeros(mu.shape[:2], dtype=torch.bool, device=xt.device)
                 mask[i, j] = True
-                mu = torch.where(mask, val[..., None, None], mu)
-        return mu
+                mu = torch.where(mask[:, :, None, None], val, mu)
+        return mu.reshape(-1, *mu.shape[2:])
 
     def _group_degrees(self, d: Tensor) -> Tensor:
-        """``d [P', N, C]`` conclusion degrees -> ``[P', N, G]`` per concluded (output, term),
+        """``d [C, P', N]`` conclusion degrees -> ``[G, P', N]`` per concluded (output, term),
         folded with the output's aggregation (UnboundedSum where it has none, as fuzzylite)."""
-        if self._group_table.shape[1] == 1:  # each (output, term) concluded once: no fold
-            return d[..., self._group_table[:, 0]]
-        padded = torch.cat([d, torch.zeros_like(d[..., :1])], -1)
-        picked = padded[..., self._group_table]  # [P', N, G, L]
+        table = self._group_table
+        if self._groups_identity:
+            return d
+        if table.shape[1] == 1:  # each (output, term) concluded once: no fold
+            return d.index_select(0, table[:, 0])
+        padded = torch.cat([d, torch.zeros_like(d[:1])], 0)
+        picked = padded.index_select(0, table.flatten()).view(*table.shape, *d.shape[1:])  # [G, L, P', N]
         res = None
         for name, mask in self._agg_masks:
-            val = norms.snorm_reduce(name, picked, -1)
-            res = val if res is None else torch.where(mask.to(d.device), val, res)
+            val = norms.snorm_reduce(name, picked, 1)
+            res = val if res is None else torch.where(mask.to(d.device)[:, None, None], val, res)
         return res
 
-    def _firing(self, mu: Tensor) -> Tensor:
-        """Conclusion degrees ``[P', N, C]`` from input memberships ``[P', N, I, M]``."""
-        flat = mu.flatten(-2)
-        dev = mu.device
+    def _firing(self, flat: Tensor) -> Tensor:
+        """Conclusion degrees ``[C, P', N]`` from input memberships ``[I * M, P', N]``."""
+        dev = flat.device
         d = None
         for w_i in range(len(self._waves)):
-            parts = [flat]
+            source = flat
             if self._chained or self._has_any:
-                lead = flat.shape[:-1]
+                lead = flat.shape[1:]
                 groups = (self._group_degrees(d) if d is not None
-                          else torch.zeros(*lead, len(self._groups), dtype=flat.dtype, device=dev))  # fmt: skip
-                pad = torch.zeros(*lead, 1, dtype=flat.dtype, device=dev)
-                parts += [groups, pad, torch.full_like(pad, math.nan)]
-            source = torch.cat(parts, -1) if len(parts) > 1 else flat
-            table = source[..., self._atom_src]  # [P', N, A]
+                          else torch.zeros(len(self._groups), *lead, dtype=flat.dtype, device=dev))  # fmt: skip
+                pad = torch.zeros(1, *lead, dtype=flat.dtype, device=dev)
+                source = torch.cat([flat, groups, pad, torch.full_like(pad, math.nan)], 0)
+            table = source.index_select(0, self._atom_src)  # [A, P', N]
             for hedges, mask in self._atom_hedges:
-                table = torch.where(mask.to(dev), _apply_hedges(hedges, table), table)
-            for left_idx, right_idx, masks in self._levels:
-                left, right = table[..., left_idx.to(dev)], table[..., right_idx.to(dev)]
+                table = torch.where(mask.to(dev)[:, None, None], _apply_hedges(hedges, table), table)
+            out = None
+            for k, (left_idx, right_idx, masks) in enumerate(self._levels):
+                left, right = table.index_select(0, left_idx.to(dev)), table.index_select(0, right_idx.to(dev))
                 out = None
                 for op, nm, mask in masks:
                     val = norms.tnorm(nm, left, right) if op == "and" else norms.snorm(nm, left, right)
-                    out = val if out is None else torch.where(mask.to(dev), val, out)
-                table = torch.cat([table, out], -1)
-            w = table[..., self._roots] * self.rule_weights  # [P', N, R]
-            new = w[..., self._conc_rule]  # [P', N, C]
+                    out = val if out is None else torch.where(mask.to(dev)[:, None, None], val, out)
+                if k + 1 < len(self._levels) or not self._roots_are_last_level:
+                    table = torch.cat([table, out], 0)
+            w = out if self._roots_are_last_level else table.index_select(0, self._roots)  # [R, P', N]
+            if not self._unit_weights:
+                w = w * self.rule_weights[:, None, None]
+            new = w if self._conc_identity else w.index_select(0, self._conc_rule)  # [C, P', N]
             for hedges, mask in self._conc_hedges:
-                new = torch.where(mask.to(dev), _apply_hedges(hedges, new), new)
+                new = torch.where(mask.to(dev)[:, None, None], _apply_hedges(hedges, new), new)
             if len(self._waves) > 1:  # later waves' conclusions are 0 until their wave runs
-                new = torch.where(self._wave_masks[w_i].to(dev), new, torch.zeros_like(new) if d is None else d)
+                keep = torch.zeros_like(new) if d is None else d
+                new = torch.where(self._wave_masks[w_i].to(dev)[:, None, None], new, keep)
             d = new
         return d
 
@@ -687,7 +708,7 @@ class FuzzyEngine(nn.Module):
         dev = d.device
         cs = self._out_conclusions[o]
         if not cs:
-            return torch.full(d.shape[:-1], math.nan, dtype=d.dtype, device=dev)
+            return torch.full(d.shape[1:], math.nan, dtype=d.dtype, device=dev)
         grid = lo + (torch.arange(res, dtype=d.dtype, device=dev) + 0.5) * ((hi - lo) / res)
         # the output's sets on the grid: [P', G, M] -> [P', M, G]
         mu = terms.evaluate(grid[None, :, None], params[:, :, v : v + 1], self.kind[v : v + 1], height[:, :, v : v + 1])[:, :, 0]
@@ -702,27 +723,28 @@ class FuzzyEngine(nn.Module):
             # t-norms are monotone, so max_c T(d_c, mu_k) = T(max_{c -> k} d_c, mu_k): group
             # first, then fold the K' concluded terms into one [P', N, G] buffer
             q = self._out_groups[o]
-            a = self._group_degrees(d)[..., q]  # [P', N, K']
+            a = self._group_degrees(d).index_select(0, torch.tensor(q, device=dev))  # [K', P', N]
             sets = mu[:, [self._groups[g][1] for g in q]]  # [P', K', G]
 
             def run(a_: Tensor) -> Tensor:
                 return integral_defuzzify(name, _fold_max_tnorm(imp, a_, sets), grid)
         else:
-            a = d[..., cs]  # [P', N, C']
-            sets = mu[:, [self._conclusions[c][2] for c in cs]]  # [P', C', G]
+            a = d.index_select(0, torch.tensor(cs, device=dev))  # [C', P', N]
+            sets = mu[:, [self._conclusions[c][2] for c in cs]].transpose(0, 1)[:, :, None]  # [C', P', 1, G]
 
             def run(a_: Tensor) -> Tensor:
-                y = norms.snorm_reduce(agg, norms.tnorm(imp, a_[..., None], sets[:, None]), -2)
+                y = norms.snorm_reduce(agg, norms.tnorm(imp, a_[..., None], sets), 0)
                 return integral_defuzzify(name, y, grid)
 
         # Row tiles when nothing needs a gradient: the aggregated set [P', N, G] is the cost of
-        # a Mamdani engine, and a tile of 2^17 values (1 MiB in float64, the L2 of the benchmark machine) stays in cache (each tile is one vectorised
-        # pass over all its rows and grid points; the tile count is N / rows, not N).
-        n = a.shape[1]
-        rows = max(1, (1 << 17) // (res * a.shape[0]))
+        # a Mamdani engine, and a tile of 2^17 values (1 MiB in float64, the L2 of the
+        # benchmark machine) stays in cache. Each tile is one vectorised pass over all its rows
+        # and grid points; the tile count is N / rows, not N.
+        n = a.shape[-1]
+        rows = max(1, (1 << 17) // (res * a.shape[1]))
         if n <= rows or (torch.is_grad_enabled() and (a.requires_grad or sets.requires_grad)):
             return run(a)
-        return torch.cat([run(a[:, i : i + rows]) for i in range(0, n, rows)], 1)
+        return torch.cat([run(a[..., i : i + rows]) for i in range(0, n, rows)], -1)
 
     def _block_of(self, r: int) -> int:
         count = 0
@@ -736,38 +758,45 @@ class FuzzyEngine(nn.Module):
         out = self.outputs[o]
         v = self.num_inputs + o
         q = self._out_groups[o]
+        dev = d.device
         if not q:
-            return torch.full(d.shape[:-1], math.nan, dtype=d.dtype, device=d.device)
-        g = self._group_degrees(d)[..., q]  # [P', N, K']
+            return torch.full(d.shape[1:], math.nan, dtype=d.dtype, device=dev)
+        g = self._group_degrees(d)
+        if q != list(range(len(self._groups))):
+            g = g.index_select(0, torch.tensor(q, device=dev))  # [K', P', N]
         t_idx = [self._groups[gg][1] for gg in q]
-        p = params[:, :, v, t_idx]  # [P', 1, K', K]
-        kd = self.kind[v, t_idx]
-        h = height[:, :, v, t_idx]  # [P', 1, K']
+        p = params[:, 0, v, t_idx]  # [P', K', K]
+        pk = p.transpose(0, 1)[:, :, None]  # [K', P', 1, K]
+        kd = self.kind[v, t_idx][:, None, None]  # [K', 1, 1]
+        hk = height[:, 0, v, t_idx].T[:, :, None]  # [K', P', 1]
         wt = self._weighted_type[o]
         if wt == "Tsukamoto":
-            z = terms.tsukamoto(g, p, kd, h)
+            z = terms.tsukamoto(g, pk, kd, hk)
         else:
             lin = kd == terms.kind_code("Linear")
             n_in = self.num_inputs
-            if bool(lin.all()):  # TSK-1: z = x . c + k, one matmul
-                z = env["__inputs__"] @ p[:, 0, :, :n_in].transpose(-1, -2) + p[..., n_in]
+
+            def linear() -> Tensor:  # z_k = x . c_k + k_k: one batched matmul -> [K', P', N]
+                x = env["__inputs__"]  # [P', N, I]
+                return (p[..., :n_in] @ x.transpose(-1, -2)).transpose(0, 1) + p[..., n_in].T[:, :, None]
+
+            if bool(lin.all()):  # TSK-1
+                z = linear()
             else:
-                z = terms.evaluate(g, p[..., None, :], kd[:, None], h[..., None])[..., 0]  # term.membership(w)
+                z = terms.evaluate_broadcast(g, pk, kd, hk)  # term.membership(w)
                 if bool(lin.any()):
-                    zl = env["__inputs__"] @ p[:, 0, :, :n_in].transpose(-1, -2) + p[..., n_in]
-                    z = torch.where(lin, zl, z)
+                    z = torch.where(lin, linear(), z)
             for col, t in enumerate(t_idx):
                 f = self._formulas.get((v, t))
                 if f is not None:
-                    val = f({**env, "x": g[..., col]}).expand(g.shape[:-1]).to(z.dtype)
-                    z = torch.where(torch.arange(len(t_idx), device=d.device) == col, val[..., None], z)
-        den = g.sum(-1)
+                    val = f({**env, "x": g[col]}).expand(g.shape[1:]).to(z.dtype)
+                    z = torch.where((torch.arange(len(t_idx), device=dev) == col)[:, None, None], val, z)
+        den = g.sum(0)
         ok = den != 0
-        safe = torch.where(ok, den, torch.ones_like(den))
-        val = (g * z).sum(-1) / safe
+        val = (g * z).sum(0) / torch.where(ok, den, 1.0)
         if out.defuzzifier == "WeightedSum":
             val = val * den
-        return torch.where(ok, val, torch.full_like(val, math.nan))
+        return torch.where(ok, val, math.nan)
 
     def forward(self, x: Tensor, *, update_state: bool = True) -> Tensor:
         """``x: [*P, ..., I] -> [*P, ..., O]`` (each member's rows flattened in order for
@@ -791,9 +820,9 @@ class FuzzyEngine(nn.Module):
         if bool(lock.any()):
             clipped = torch.minimum(torch.maximum(x, self.ranges[:n_in, 0]), self.ranges[:n_in, 1])
             x = torch.where(lock & ~torch.isnan(x), clipped, x)
-        mu = self._input_memberships(x, params, height)
-        d = self._firing(mu)
-        env = {v.name: x[..., i] for i, v in enumerate(self.inputs)}
+        xt = x.permute(2, 0, 1).contiguous()  # [I, P', N]
+        d = self._firing(self._input_memberships(xt, params, height))
+        env = {v.name: xt[i] for i, v in enumerate(self.inputs)}
         env["__inputs__"] = x
         previous = self.previous.reshape(n_p, self.num_outputs)
         values = []

@@ -61,6 +61,7 @@ __all__ = [
     "MONOTONIC",
     "MAMDANI",
     "evaluate",
+    "evaluate_broadcast",
     "tsukamoto",
     "kind_code",
 ]
@@ -94,19 +95,19 @@ def kind_code(name: str) -> int:
 
 def _safe(den: Tensor) -> Tensor:
     """A denominator that is never 0 (the branch using it is not taken where it would be)."""
-    return torch.where(den == 0, torch.ones_like(den), den)
+    return torch.where(den == 0, 1.0, den)
 
 
 def _sqrt0(v: Tensor) -> Tensor:
     """sqrt(v) for v >= 0 with a finite gradient at 0 (0 there)."""
     pos = v > 0
-    return torch.where(pos, torch.sqrt(torch.where(pos, v, torch.ones_like(v))), torch.zeros_like(v))
+    return torch.where(pos, torch.sqrt(torch.where(pos, v, 1.0)), 0.0)
 
 
 def _pow0(t: Tensor, p: Tensor) -> Tensor:
     """t ** p for t >= 0 and p > 0, with finite gradients at t = 0 (value 0)."""
     pos = t > 0
-    return torch.where(pos, torch.exp(p * torch.log(torch.where(pos, t, torch.ones_like(t)))), torch.zeros_like(t))
+    return torch.where(pos, torch.exp(p * torch.log(torch.where(pos, t, 1.0))), 0.0)
 
 
 def _gauss(x: Tensor, m: Tensor, sd: Tensor) -> Tensor:
@@ -243,8 +244,14 @@ def evaluate(x: Tensor, params: Tensor, kind: Tensor, height: Tensor) -> Tensor:
     Returns:
         ``[..., V, M]``; NaN where ``x`` is NaN (as fuzzylite).
     """
-    xe = x.unsqueeze(-1)
-    shape = torch.broadcast_shapes(xe.shape, params.shape[:-1])
+    return evaluate_broadcast(x.unsqueeze(-1), params, kind, height)
+
+
+def evaluate_broadcast(xe: Tensor, params: Tensor, kind: Tensor, height: Tensor) -> Tensor:
+    """:func:`evaluate` for any layout: ``xe``, ``params[..., 0]``, ``kind`` and ``height``
+    broadcast to the result's shape (the engine evaluates ``[V, M, P, N]`` this way, with the
+    variable and set dims first so that picking sets is a copy of whole rows)."""
+    shape = torch.broadcast_shapes(xe.shape, params.shape[:-1], kind.shape)
     codes = torch.unique(kind).tolist()
     benign = torch.arange(1, params.shape[-1] + 1, dtype=params.dtype, device=params.device)
     mu = None
@@ -269,10 +276,10 @@ def evaluate(x: Tensor, params: Tensor, kind: Tensor, height: Tensor) -> Tensor:
         mu = torch.where(kind >= 0, mu, torch.zeros_like(mu))  # padding (and Linear/Function) 0
     if height.requires_grad or not bool((height == 1).all()):
         mu = mu * height
-    if bool(torch.isnan(x).any()):
+    if bool(torch.isnan(xe).any()):
         constant = kind == KINDS.index("Constant")  # fuzzylite: a Constant ignores x, NaN included
         mu = torch.where(torch.isnan(xe) & ~constant, torch.full_like(mu, math.nan), mu)
-    return mu
+    return mu.expand(shape)
 
 
 def tsukamoto(y: Tensor, params: Tensor, kind: Tensor, height: Tensor) -> Tensor:
