@@ -240,7 +240,12 @@ def _skfuzzy_bell_sigmoid():
 
 def general_rows(n: int) -> dict:
     """Bell/Sigmoid Mamdani (Centroid 200) and TSK-1 (Linear) FuzzyEngines against pyfuzzylite
-    (same FLL) and scikit-fuzzy (Mamdani only; it has no TSK), at batch ``n`` on one core."""
+    (same FLL) and scikit-fuzzy (Mamdani only; it has no TSK), at batch ``n`` on one core; and
+    each engine as a population of 64 (``batch_shape=(64,)``, ``[64, n / 64, 2]`` inputs).
+
+    Before / after the hot-path rework (one run, interleaved, load 6.4 on 2 shared cores):
+    Mamdani 5.6e4-6.3e4 -> 2.6e5-2.8e5 samples/s (0.64-0.74x -> 2.8x pyfuzzylite), TSK-1
+    4.5e5-5.1e5 -> 0.9e6-1.3e6 (0.68-0.82x -> 1.4-1.8x)."""
     import fuzzylite as fl
 
     from fuzzyrl.fuzzy.fll import load_fll
@@ -276,6 +281,15 @@ def general_rows(n: int) -> dict:
                            max_error_vs_skfuzzy=float(np.nanmax(np.abs(sk(x[:50]) - ours[:50]))))
             except Exception as err_:  # a missing peer is reported, not fatal
                 row["skfuzzy"] = f"unavailable ({err_})"
+        rows.append(row)
+        print(json.dumps(row))
+        # a population: P = 64 engines (each its own sets) x B rows, one call, no loop over P
+        pop = load_fll(text, dtype=torch.float64, engine="general", batch_shape=(64,))
+        b = max(1, n // 64)
+        xp = torch.tensor(gen.uniform(0.05, 0.95, (64, b, 2)))
+        with torch.no_grad():
+            dt_pop = timeit(lambda pop=pop, xp=xp: pop(xp), min_time=1.0, max_reps=5)
+        row = dict(impl="fuzzyrl-engine P=64", variant=name, batch=64 * b, samples_per_s=64 * b / dt_pop)
         rows.append(row)
         print(json.dumps(row))
     return {"rows": rows}
