@@ -43,7 +43,6 @@ import sys
 import warnings
 import zipfile
 from pathlib import Path
-from typing import List  # noqa: UP035 (TorchScript reads these annotations)
 
 import torch
 import torch.nn.functional as F
@@ -454,18 +453,17 @@ class _Program(nn.Module):
         p = len(self.population)
         if x.dim() < p + 1 or shape[-1] != self.width:
             raise ValueError(
-                "policy input: expected shape [*{}, ..., {}] (last dim = the {} inputs), got {}".format(
-                    self.population, self.width, self.width, shape)
+                f"policy input: expected shape [*{self.population}, ..., {self.width}] (last dim = the {self.width} inputs), got {shape}"
             )
         if p > 0 and shape[:p] != self.population:
-            raise ValueError("policy input: expected leading population dims {}, got {}".format(self.population, shape))
+            raise ValueError(f"policy input: expected leading population dims {self.population}, got {shape}")
         lead = shape[:-1]
         y = self.core(x.reshape(self.population + [-1, self.width]))
         return y.reshape(lead + self.tail)
 
 
 # real types, not the strings `from __future__ import annotations` makes: TorchScript reads them
-_Program.__annotations__ = {"population": List[int], "tail": List[int]}
+_Program.__annotations__ = {"population": list[int], "tail": list[int]}
 
 
 def to_torchscript(policy: nn.Module, path: str | Path | None = None, example=None, *, freeze: bool = True,

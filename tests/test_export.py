@@ -11,7 +11,15 @@ import pytest
 import torch
 
 from fuzzyrl.algorithms.online_fcs import p1_hflc
-from fuzzyrl.export import CompactFuzzy, ExportError, compact, load_exported, snapshot, to_exported, to_torchscript
+from fuzzyrl.export import (
+    CompactFuzzy,
+    ExportError,
+    compact,
+    load_exported,
+    snapshot,
+    to_exported,
+    to_torchscript,
+)
 from fuzzyrl.fuzzy import FuzzyController
 from fuzzyrl.fuzzy.membership import Variable, triangle
 from fuzzyrl.fuzzy.rules import parse_rules
@@ -120,9 +128,9 @@ def test_compact_program_is_small():
 
 def test_tensordict_policies_export():
     from tensordict import TensorDict
+    from torchrl.data import Bounded
 
     from fuzzyrl.actors import fuzzy_actor, fuzzy_probabilistic_actor
-    from torchrl.data import Bounded
 
     h = learned_hflc()
     g = torch.Generator().manual_seed(5)

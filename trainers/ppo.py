@@ -202,7 +202,12 @@ def make_actor(config: Config, env):
     from torch.distributions import Categorical
     from torchrl.modules import MLP, ProbabilisticActor, TanhNormal
 
-    from fuzzyrl.actors import ControllerPolicy, GaussianHead, ObservationInputs, fuzzy_probabilistic_actor
+    from fuzzyrl.actors import (
+        ControllerPolicy,
+        GaussianHead,
+        ObservationInputs,
+        fuzzy_probabilistic_actor,
+    )
 
     spec = env.action_spec
     if config.env == "wheeled" and config.actor != "mlp":
