@@ -20,11 +20,16 @@ conjunctions, exact centroid, TSK-0). A ``FuzzyEngine`` is the general case, bui
   as a declared buffer ``previous [O]``: a NaN output takes the last non-NaN one, along the
   flattened batch in order (fuzzylite's vectorised semantics) and across calls.
 
-Shapes: ``x [..., I]`` -> ``[..., O]`` (leading dims flattened to ``N`` rows; the parameters
-are shared, no population dim). Sets of all ``V = I + O`` variables live in one
-``params [V, M, K]`` tensor with ``kind [V, M]`` codes and ``height [V, M]`` (:mod:`.terms`).
-NaN is returned where fuzzylite returns NaN (nothing fired and ``default: nan``); gradients stay
-finite there (safe denominators).
+Shapes: ``x [*P, ..., I]`` -> ``[*P, ..., O]``: ``P`` is the population (``batch_shape``,
+empty by default), the other leading dims are flattened to ``N`` rows per member. Sets of all
+``V = I + O`` variables live in one ``params [*P, V, M, K]`` tensor (read through the
+constrained transform of ``raw_params`` when learnable) with ``kind [V, M]`` codes shared by the
+population and ``height [*P, V, M]`` (:mod:`.terms`). NaN is returned where fuzzylite returns
+NaN (nothing fired and ``default: nan``); gradients stay finite there (safe denominators).
+
+Cost (``benchmarks/fuzzy_inference.py --general``, one core, batch 1e5, float64): the
+aggregated output set ``[P, N, G]`` of a Mamdani output dominates; without gradients it is
+folded term by term, in place, in row tiles of 2^17 values that stay in cache.
 """
 
 from __future__ import annotations
