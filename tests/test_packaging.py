@@ -19,3 +19,9 @@ def test_every_package_is_listed():
             rel = init.parent.relative_to(folder).parts
             found.add(".".join((name, *rel)))
     assert sorted(meta["packages"]) == sorted(found)
+
+
+def test_test_files_have_unique_names():
+    """pytest imports test modules by file name (rootdir-relative folders have no __init__.py)."""
+    names = [p.name for p in (ROOT / "tests").rglob("test_*.py")]
+    assert sorted(n for n in set(names) if names.count(n) > 1) == []
