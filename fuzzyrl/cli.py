@@ -7,6 +7,8 @@
     fuzzyrl sweep CONFIG [key=[v1,v2,...] ...] [--seeds N] [--per-trial K]
                   [--address local|auto|HOST:PORT|ray://HOST:PORT] [--workers N] [--resume DIR]
                                           a grid x seeds as trials, on Ray Tune or in process
+    fuzzyrl teach OUT [--plays ...] [--config YAML] [--force] [key=value ...]
+                                          teach P2's learner at the terminal (lessons to a file)
     fuzzyrl eval RUN [--map FILE] [--json]
     fuzzyrl export RUN                    write the run's policy (TorchScript, torch.export, FLL)
     fuzzyrl bench NAME [--json] [args]    a benchmark from benchmarks/ (NAME or "all")
@@ -37,7 +39,12 @@ BENCHMARKS = {
     "wheeled": "wheeled_step.py",
     "soccer": "soccer_step.py",
     "art": "fuzzy_art.py",
+    "gp": "gp_sogp.py",
+    "ga": "ga_operators.py",
+    "td": "td_qlambda.py",
+    "p0": "p0_generation.py",
     "p1": "p1_learning.py",
+    "p2": "p2_protocol.py",
 }
 
 
@@ -231,6 +238,12 @@ def cmd_demo(args) -> int:
     return cmd_train(argparse.Namespace(config=str(demo), overrides=args.overrides, resume=None, runs=args.runs))
 
 
+def cmd_teach(args) -> int:
+    from fuzzyrl.trainers.q_teaching import teach_main
+
+    return teach_main(list(args.rest))
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="fuzzyrl", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -255,6 +268,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", metavar="DIR", help="continue the sweep in DIR (finished trials are kept)")
     p.add_argument("--runs", default="runs", help="parent directory for new sweeps (default: runs)")
     p.set_defaults(func=cmd_sweep)
+    p = sub.add_parser("teach", help="teach P2's learner at the terminal (lessons saved to a file)")
+    p.add_argument("rest", nargs=argparse.REMAINDER, help="OUT [--plays play1,...] [--config YAML] [--force] [key=value ...]")
+    p.set_defaults(func=cmd_teach)
     p = sub.add_parser("eval", help="evaluate a run's learned controller")
     p.add_argument("run")
     p.add_argument("--map", help="a built-in map name or a map file")
