@@ -472,6 +472,77 @@ def evaluate(run: RunDir, config: Config, map: str | None = None) -> dict:
     return result
 
 
+# ---------------------------------------------------------------------------------- export
+class FrozenEnsemblePolicy(torch.nn.Module):
+    """The frozen ensembles as a pure map ``ranges [P, 193]`` (laser 177 then sonars 16, metres)
+    ``-> wheel speeds [P, 2]`` (m/s): scale (eq 18/19), classify each active learner's input
+    without learning, vote (eq 15, gated as configured), drive the winning segment's midpoint at
+    ``speed``. Vote ties go to the widest tied segment (the live ensemble breaks them with a keyed
+    random draw, so exported and live runs can differ on exact ties)."""
+
+    def __init__(self, learner: TbfEnsemble, config: Config, track: float):
+        super().__init__()
+        self.scaling, self.speed, self.track, self.gate_on = config.scaling, config.speed, track, config.ensemble.gate
+        P, L = learner.P, learner.L  # runs, learners per run
+        self.P, self.L = P, L
+        art = learner.art
+        kmax = max(1, int(art.count.max()))
+        self.register_buffer("weights", art.weights.detach()[..., :kmax, :].reshape(P * L, kmax, -1).clone())
+        self.register_buffer("count", art.count.reshape(-1).clone())
+        self.register_buffer("rho", art.rho.reshape(-1).clone())
+        self.register_buffer("active", learner.active.clone())
+        self.register_buffer("policy", learner.policy.clone())
+        self.register_buffer("gate", learner.gate.clone())
+        self.register_buffer("seg_interval", learner.seg_interval.clone())
+        self.register_buffer("widths", learner.widths.clone())
+        self.register_buffer("mids", learner.mids.clone())
+
+    def forward(self, ranges: torch.Tensor) -> torch.Tensor:
+        from fuzzyrl.algorithms.tbf_ensemble.voting import select_segment, vote_counts
+        from fuzzyrl.art.functional import fuzzy_art_predict
+
+        x = scale_inputs(ranges, self.scaling)  # [P, I]
+        coded = torch.cat([x, 1 - x], -1).unsqueeze(1).expand(self.P, self.L, -1).reshape(self.P * self.L, 1, -1)
+        cat, _ = fuzzy_art_predict(self.weights, self.count, coded, self.rho)
+        states = torch.where(self.active, cat[:, 0].view(self.P, self.L),
+                             torch.full_like(self.active, -1, dtype=torch.long))
+        valid = states >= 0
+        s = states.clamp_min(0).unsqueeze(-1)
+        choice = self.policy.gather(2, s).squeeze(-1)
+        plain = valid.to(self.widths.dtype)
+        u = torch.full_like(self.widths, 0.5)  # deterministic tie-break: the widest tied segment
+        plain_votes = vote_counts(choice, self.seg_interval, plain)
+        if self.gate_on:
+            weight = plain * (1.0 - self.gate.gather(2, s).squeeze(-1))
+            seg = select_segment(vote_counts(choice, self.seg_interval, weight), self.widths, u, secondary=plain_votes)
+        else:
+            seg = select_segment(plain_votes, self.widths, u)
+        omega = self.mids.gather(1, seg.unsqueeze(1)).squeeze(1)
+        return wheels(omega, self.speed, self.track)
+
+
+def export(run: RunDir, config: Config) -> list:
+    """The frozen ensembles of every run (:class:`FrozenEnsemblePolicy`) as TorchScript
+    ``policy/ensembles.pt``: input ``[P, 193]`` ranges (laser 177 then the 16 sonars, metres),
+    output ``[P, 2]`` wheel speeds; ``P`` (= ``runs``) is fixed. No ``torch.export`` file: the
+    ART search has data-dependent shapes that ``torch.export`` refuses."""
+    from dataclasses import replace
+
+    from fuzzyrl.export import to_torchscript
+
+    cpu = replace(config, device="cpu")
+    state = load_checkpoint(run.checkpoint_path(), map_location="cpu")
+    sim, _ = make_world(cpu, config.map)
+    learner = build_learner(cpu, sim)
+    learner.load_state_dict(state["learner"])
+    learner.freeze()
+    policy = FrozenEnsemblePolicy(learner, config, sim.model.robot.wheel_track)
+    example = torch.cat([sim.group("laser"), sim.group("ring")], dim=1)
+    out = [run.policy_path("ensembles.pt")]
+    to_torchscript(policy, out[0], example=example)
+    return out
+
+
 if __name__ == "__main__":
     import sys
 
