@@ -16,8 +16,9 @@ def test_torchscript_round_trip(tmp_path, variant):
     to_torchscript(flc, tmp_path / "p.pt")
     loaded = load_torchscript(tmp_path / "p.pt")
     _, x = reference_points(torch.float32)
-    assert torch.equal(loaded(x), flc(x))
-    assert torch.equal(loaded(x[:3]), flc(x[:3]))  # another batch size
+    # weighted-average controllers export as a compact rule table: the same maths, other rounding
+    assert torch.allclose(loaded(x), flc(x), atol=1e-6, rtol=1e-6)
+    assert torch.allclose(loaded(x[:3]), flc(x[:3]), atol=1e-6, rtol=1e-6)  # another batch size
 
 
 @pytest.mark.parametrize("variant", VARIANTS)
