@@ -28,23 +28,10 @@ import os
 import platform
 import sys
 import time
+from pathlib import Path
 
-
-def _cpu_name() -> str:
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
-def _load() -> str:
-    try:
-        return " ".join(f"{v:.2f}" for v in os.getloadavg())
-    except OSError:
-        return "n/a"
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # machine.py, when run by `fuzzyrl bench`
+from machine import cpu_name, load  # noqa: E402
 
 
 def main(argv=None) -> dict:
@@ -133,12 +120,12 @@ def main(argv=None) -> dict:
     rows = []  # (workload, implementation, points, seconds, note)
     out: dict = {
         "machine": {
-            "cpu": _cpu_name(),
+            "cpu": cpu_name(),
             "cores": os.cpu_count(),
             "python": platform.python_version(),
             "torch": torch.__version__,
             "device": str(dev),
-            "load_before": _load(),
+            "load_before": load(),
         },
         "config": {
             "points": n,
@@ -265,7 +252,7 @@ def main(argv=None) -> dict:
         )
         out["ensemble_speedup_vs_artlib_cpp"] = (args.networks * n / best_ens) / (q * n / dt_art)
     torch.set_num_threads(threads_before)
-    out["machine"]["load_after"] = _load()
+    out["machine"]["load_after"] = load()
 
     out["rows"] = [
         {

@@ -35,10 +35,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import random
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -46,25 +46,13 @@ import torch
 from fuzzyrl import ga
 from fuzzyrl.rng import KeyedRNG
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # machine.py, when run by `fuzzyrl bench`
+from machine import cpu_name, load  # noqa: E402
+
 N, L, LOW, HIGH = 50, 100, -5.12, 5.12
 PC, PM, SIGMA = 0.2, 0.2, 0.1
 
 
-def _cpu_name() -> str:
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
-def _load() -> str:
-    try:
-        return " ".join(f"{v:.2f}" for v in os.getloadavg())
-    except OSError:
-        return "n/a"
 
 
 def sphere_fitness(x: torch.Tensor) -> torch.Tensor:
@@ -200,7 +188,7 @@ def main(argv=None) -> dict:
 
     evo64 = secs("EvoTorch", 64)
     result = {
-        "machine": _cpu_name(), "load_average": _load(), "torch": torch.__version__,
+        "machine": cpu_name(), "load_average": load(), "torch": torch.__version__,
         "threads": torch.get_num_threads(), "generations": T, "population": N, "genes": L,
         "rows": rows,
         "goal_fuzzyrl_1024_over_evotorch_64": secs("fuzzyrl (torch", 1024) / evo64,

@@ -29,31 +29,17 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import statistics
+import sys
 import time
+from pathlib import Path
 
 import torch
 
 from fuzzyrl.gp import SparseOnlineGP
 
-
-def _cpu_name() -> str:
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
-def _load() -> str:
-    try:
-        return " ".join(f"{v:.2f}" for v in os.getloadavg())
-    except OSError:
-        return "n/a"
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # machine.py, when run by `fuzzyrl bench`
+from machine import cpu_name, load  # noqa: E402
 
 
 class PlainSOGP:
@@ -164,7 +150,7 @@ def main(argv=None) -> dict:
 
     res: dict = {"capacity": s, "dim": d, "outputs": o, "models": p, "dtype": args.dtype,
                  "device": str(device), "threads": args.threads, "torch": torch.__version__,
-                 "cpu": _cpu_name(), "load_before": _load()}
+                 "cpu": cpu_name(), "load_before": load()}
     if device.type == "cuda":
         res["gpu"] = torch.cuda.get_device_name(device)
 
@@ -224,7 +210,7 @@ def main(argv=None) -> dict:
     med = {k: statistics.median(v) * 1e3 for k, v in rows.items()}
     res["ms_per_insert"] = med
     res["health_refreshes"] = gp.refreshes
-    res["load_after"] = _load()
+    res["load_after"] = load()
 
     print(f"SOGP insert at capacity  S={s} D={d} O={o}  {args.dtype}  device={device}"
           f"  threads={args.threads}  torch {torch.__version__}")

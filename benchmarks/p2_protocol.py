@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import platform
 import sys
 import tempfile
@@ -25,14 +24,11 @@ from pathlib import Path
 
 import torch
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # machine.py, when run by `fuzzyrl bench`
+from machine import load  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 
-
-def _load() -> str:
-    try:
-        return " ".join(f"{v:.2f}" for v in os.getloadavg())
-    except OSError:
-        return "n/a"
 
 
 def timed_run(config_path: str, overrides: list[str]) -> dict:
@@ -61,12 +57,12 @@ def main(argv=None) -> dict:
     ap.add_argument("overrides", nargs="*")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
-    load0 = _load()
+    load0 = load()
     rows = [timed_run(args.config, [f"learners={args.learners}", *args.overrides])]
     if args.single:
         rows.append(timed_run(args.config, ["learners=1", *args.overrides]))
     result = {"benchmark": "p2_protocol", "config": Path(args.config).name, "machine": platform.processor() or platform.machine(),
-              "torch": torch.__version__, "load_before": load0, "load_after": _load(), "rows": rows}
+              "torch": torch.__version__, "load_before": load0, "load_after": load(), "rows": rows}
     if args.single:
         result["sequential_estimate_s"] = rows[1]["wall_s"] * args.learners
         result["batched_speedup"] = result["sequential_estimate_s"] / rows[0]["wall_s"]

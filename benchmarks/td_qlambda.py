@@ -34,10 +34,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -45,24 +44,12 @@ import torch
 from fuzzyrl.td import q_lambda_update
 from fuzzyrl.td_native import native_available
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # machine.py, when run by `fuzzyrl bench`
+from machine import cpu_name, load  # noqa: E402
+
 ALPHA, GAMMA, LAM = 0.1, 0.9, 0.9
 
 
-def _cpu_name() -> str:
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
-def _load() -> str:
-    try:
-        return " ".join(f"{v:.2f}" for v in os.getloadavg())
-    except OSError:
-        return "n/a"
 
 
 def make_stream(P: int, S: int, A: int, T: int, seed: int = 0) -> dict[str, np.ndarray]:
@@ -273,8 +260,8 @@ def main(argv=None) -> dict:
             same[tag] = bool(torch.equal(a.q, b.q) and torch.equal(a.e, b.e))
     result = dict(
         benchmark="td_qlambda",
-        machine=_cpu_name(),
-        load=_load(),
+        machine=cpu_name(),
+        load=load(),
         threads=args.threads,
         device=args.device,
         torch=torch.__version__,

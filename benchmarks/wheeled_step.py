@@ -34,10 +34,12 @@ import argparse
 import importlib.util
 import json
 import os
-import platform
 import sys
 import time
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # machine.py, when run by `fuzzyrl bench`
+from machine import cpu_name, load  # noqa: E402
 
 
 def _bootstrap() -> None:
@@ -62,21 +64,6 @@ def _bootstrap() -> None:
     spec.loader.exec_module(mod)
 
 
-def _cpu_name() -> str:
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
-def _load() -> str:
-    try:
-        return " ".join(f"{v:.2f}" for v in os.getloadavg())
-    except OSError:
-        return "n/a"
 
 
 def _best(fn, repeats: int, sync) -> tuple[float, float]:
@@ -266,9 +253,9 @@ def main(argv=None) -> dict:
         "benchmark": "wheeled_step",
         "unit": "robot-steps/s",
         "device": str(device) if device.type == "cpu" else torch.cuda.get_device_name(device),
-        "cpu": _cpu_name(),
+        "cpu": cpu_name(),
         "cpu_count": os.cpu_count(),
-        "load_average": _load(),
+        "load_average": load(),
         "torch_threads": torch.get_num_threads(),
         "warp": wp.__version__,
         "torch": torch.__version__,
