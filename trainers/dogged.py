@@ -34,7 +34,6 @@ from fuzzyrl.algorithms.dogged import (
     KeyPresence,
     PresenceParams,
     PresenceSchedule,
-    Source,
     arbitrate,
     confidences,
 )
@@ -317,7 +316,7 @@ def results_table(config: Config, s: dict) -> str:
               f"| teaching time per session [s] (P3 fig 6) | {_fmt(s['teacher_seconds'], 1)} |",
               f"| demonstrations per session | {_fmt(s['demonstrations'], 1)} |",
               f"| learner requests (steps) | {_fmt(s['requests'], 0)} |",
-              f"| control, teacher / learner / default | " + " / ".join(f"{v:.2f}" for v in s["control_fractions"].values()) + " |",
+              "| control, teacher / learner / default | " + " / ".join(f"{v:.2f}" for v in s["control_fractions"].values()) + " |",
               f"| learner success (alone, {config.eval_episodes} episodes per run) | {_fmt(el['success'])} |",
               f"| teacher success (same starts) | {_fmt(et['success'])} |",
               f"| roughness, learner / teacher | {_fmt(el['roughness'], 5)} / {_fmt(et['roughness'], 5)} |",

@@ -7,7 +7,14 @@ import pytest
 import torch
 
 from fuzzyrl.config import ConfigError
-from fuzzyrl.envs.legged.p3_tasks import NO_TRAP, TRAP, UNKNOWN, P3Task, P3TaskConfig, decode_indicator
+from fuzzyrl.envs.legged.p3_tasks import (
+    NO_TRAP,
+    TRAP,
+    UNKNOWN,
+    P3Task,
+    P3TaskConfig,
+    decode_indicator,
+)
 from fuzzyrl.envs.legged.p3_world import P3World, P3WorldConfig
 
 
