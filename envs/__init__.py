@@ -1,10 +1,18 @@
 """fuzzyrl.envs: the simulators (Warp) and their TorchRL / Gymnasium adapters.
 
 Nothing heavy is imported here: ``from fuzzyrl.envs import WheeledEnv`` loads the wheeled
-simulator (Warp, TorchRL) on first access, through the lazy table below.
+simulator (Warp, TorchRL) on first access, through the lazy table below. The Gymnasium ids
+``fuzzyrl/Wheeled-v0`` and ``fuzzyrl/Soccer-v0`` are registered here when ``gymnasium`` is
+already imported (see :mod:`fuzzyrl.envs.registration` for the other ways).
 """
 
 import importlib
+import sys
+
+from .registration import register_envs
+
+if "gymnasium" in sys.modules:
+    register_envs()
 
 _LAZY = {
     "WheeledEnv": "fuzzyrl.envs.wheeled.env",
@@ -16,6 +24,8 @@ _LAZY = {
     "SoccerGymEnv": "fuzzyrl.envs.legged.gym",
     "SoccerSim": "fuzzyrl.envs.legged.sim",
 }
+
+__all__ = [*_LAZY, "register_envs"]
 
 
 def __getattr__(name):

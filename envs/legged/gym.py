@@ -7,7 +7,8 @@
 
 Registered ids: ``fuzzyrl/Soccer-v0`` (``gymnasium.make`` gives :class:`SoccerGymEnv`,
 ``gymnasium.make_vec`` gives :class:`SoccerVectorEnv`). Observations and actions are the
-same as :class:`~fuzzyrl.envs.legged.env.SoccerEnv`'s, as NumPy arrays: both adapters render
+same as :class:`~fuzzyrl.envs.legged.env.SoccerEnv`'s, as NumPy arrays (an action outside
+``[0, n)``, non-integer or wrongly shaped is refused: :func:`discrete_actions`): both adapters render
 the table of :mod:`~fuzzyrl.envs.legged.spaces` (the ``monitor`` key is always included here).
 """
 
@@ -23,12 +24,13 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from ..registration import register_envs
 from .behaviours import P2_BEHAVIOURS, behaviour_ids
 from .config import SoccerConfig
 from .sim import SoccerSim
 from .spaces import ObservationKey, num_actions, observation_keys, observation_rst, observe
 
-__all__ = ["SoccerVectorEnv", "SoccerGymEnv", "soccer_observation_space"]
+__all__ = ["SoccerVectorEnv", "SoccerGymEnv", "soccer_observation_space", "discrete_actions"]
 
 
 def soccer_observation_space(config: SoccerConfig) -> spaces.Dict:
@@ -44,6 +46,26 @@ def _space(row: ObservationKey) -> spaces.Space:
         return spaces.Box(0, row.categories - 1, shape=row.shape, dtype=dtype)
     lo, hi = row.bounds()
     return spaces.Box(lo.numpy().astype(dtype), hi.numpy().astype(dtype), shape=row.shape, dtype=dtype)
+
+
+def discrete_actions(actions, num_envs: int, n: int) -> np.ndarray:
+    """Check Gymnasium actions: integers in ``[0, n)``, shape ``(num_envs,)``; returns int64.
+
+    A scalar is taken when ``num_envs == 1``. Wrong shapes (``(8,)`` for 4 envs), non-integer or
+    non-finite values and out-of-range commands are refused with a ``ValueError`` naming them.
+    """
+    a = np.asarray(actions)
+    if a.shape != (num_envs,) and not (num_envs == 1 and a.shape in ((), (1,))):
+        raise ValueError(f"actions: expected shape ({num_envs},) (one command per robot), got {a.shape}")
+    a = a.reshape(num_envs)
+    if a.dtype.kind not in "iub":
+        if a.dtype.kind != "f" or not np.isfinite(a).all() or (a != np.round(a)).any():
+            raise ValueError(f"actions: expected integer commands in [0, {n}), got {a.dtype} values {a[:8].tolist()}")
+    a = a.astype(np.int64)
+    if ((a < 0) | (a >= n)).any():
+        bad = a[(a < 0) | (a >= n)]
+        raise ValueError(f"actions: commands must be in [0, {n}), got {bad[:8].tolist()}")
+    return a
 
 
 class _Core:
@@ -70,7 +92,7 @@ class _Core:
             self.sim.set_seed(int(seed) % 2**31)
 
     def act(self, action) -> tuple[torch.Tensor, torch.Tensor]:
-        a = torch.as_tensor(np.asarray(action), dtype=torch.int64, device=self.sim.device).reshape(-1)
+        a = torch.as_tensor(discrete_actions(action, self.sim.num_robots, self.n_actions), device=self.sim.device)
         if self.level == "primitive":
             self.sim.step(a)
             return self.sim.state.reward.clone(), torch.ones_like(a)
@@ -210,13 +232,4 @@ class SoccerGymEnv(gymnasium.Env):
 SoccerVectorEnv.__doc__ = SoccerVectorEnv.__doc__.replace("%(observation_table)s", "\n".join("    " + s for s in observation_rst().splitlines()))
 
 
-def _register() -> None:
-    if "fuzzyrl/Soccer-v0" not in gymnasium.registry:
-        gymnasium.register(
-            id="fuzzyrl/Soccer-v0",
-            entry_point="fuzzyrl.envs.legged.gym:SoccerGymEnv",
-            vector_entry_point="fuzzyrl.envs.legged.gym:SoccerVectorEnv",
-        )
-
-
-_register()
+register_envs()

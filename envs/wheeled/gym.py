@@ -14,7 +14,9 @@ Observations are a ``spaces.Dict`` of ``Box`` spaces with the keys, shapes, boun
 :mod:`~fuzzyrl.envs.wheeled.spaces` (one key per sensor group, ``beacon``, ``bumper`` (bool),
 ``pose``, ``odometry``). Actions are wheel speeds ``[2]`` (m/s) per sub-env. Seeding:
 ``reset(seed=s)`` sets every robot's noise seed to ``s`` (and robot ``i`` keys its noise on
-``i``), so results are reproducible and independent of N.
+``i``), so results are reproducible and independent of N. A wrongly shaped or non-finite action
+is refused with a ``ValueError`` (:func:`wheel_speeds`); finite speeds past the wheel limit are
+clipped to it. Gymnasium ids: ``fuzzyrl/Wheeled-v0`` (:mod:`fuzzyrl.envs.registration`).
 """
 
 from __future__ import annotations
@@ -29,13 +31,14 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from ..registration import register_envs
 from .maps import Map
 from .robot import RobotConfig, SensorLayout
 from .sim import WheeledSim
 from .spaces import ObservationKey, action_key, observation_keys, observe
 from .tasks import Task
 
-__all__ = ["WheeledVectorEnv", "WheeledGymEnv"]
+__all__ = ["WheeledVectorEnv", "WheeledGymEnv", "wheel_speeds"]
 
 
 def _space(row: ObservationKey) -> spaces.Box:
@@ -43,6 +46,27 @@ def _space(row: ObservationKey) -> spaces.Box:
     dtype = torch.empty(0, dtype=row.dtype).numpy().dtype
     low, high = (np.asarray(b, dtype=dtype).reshape(row.shape) for b in (row.low, row.high))
     return spaces.Box(low, high, shape=row.shape, dtype=dtype)
+
+
+def wheel_speeds(actions, num_envs: int, device) -> torch.Tensor:
+    """Check and convert Gymnasium actions to wheel speeds ``[num_envs, 2]`` float32 (m/s).
+
+    The shape must be ``(num_envs, 2)`` exactly (``(2,)`` also taken when ``num_envs == 1``): a
+    flat ``(2 * num_envs,)`` array is refused rather than silently reshaped. NaN or infinite
+    speeds are refused (the simulator itself reads NaN as 0). Finite speeds beyond the robot's
+    limit are clipped to ``[-vmax, vmax]`` per wheel by the simulator, like the real motors.
+    """
+    a = np.asarray(actions, dtype=np.float32)
+    if a.shape != (num_envs, 2) and not (num_envs == 1 and a.shape == (2,)):
+        raise ValueError(
+            f"actions: expected shape ({num_envs}, 2) (num_envs x [left, right] wheel speed, m/s), got {a.shape}"
+        )
+    if not np.isfinite(a).all():
+        bad = np.argwhere(~np.isfinite(a.reshape(num_envs, 2)))[0]
+        raise ValueError(
+            f"actions: wheel speeds must be finite, got {a.reshape(num_envs, 2)[tuple(bad)]} for env {bad[0]}"
+        )
+    return torch.as_tensor(a.reshape(num_envs, 2), device=device)
 
 
 def _observation(keys: list[ObservationKey], sim: WheeledSim) -> dict[str, np.ndarray]:
@@ -137,9 +161,7 @@ class WheeledVectorEnv(VectorEnv):
         return _observation(self._keys, self.sim), {}
 
     def step(self, actions):
-        a = torch.as_tensor(
-            np.asarray(actions, dtype=np.float32).reshape(self.num_envs, 2), device=self._device
-        )
+        a = wheel_speeds(actions, self.num_envs, self._device)
         prev = self._prev_done.copy()
         if prev.any():
             prev_t = torch.as_tensor(prev, device=self._device)
@@ -179,7 +201,7 @@ class WheeledGymEnv(gym.Env):
 
     def step(self, action):
         vec = self.vec
-        a = torch.as_tensor(np.asarray(action, dtype=np.float32).reshape(1, 2), device=vec._device)
+        a = wheel_speeds(action, 1, vec._device)
         vec.sim.step(a)
         reward, terminated = vec.task.evaluate(vec.sim.model, vec.sim.state)
         truncated = (vec.sim.state.step >= vec.max_steps) & ~terminated
@@ -191,3 +213,6 @@ class WheeledGymEnv(gym.Env):
             bool(truncated[0]),
             {},
         )
+
+
+register_envs()
