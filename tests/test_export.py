@@ -240,3 +240,41 @@ def test_load_exported_refuses_junk(tmp_path):
         z.writestr("serialized_exported_program.json", "{}")
     with pytest.raises(ExportError, match="older formats"):
         load_exported(tmp_path / "old.pt2")
+
+
+def test_p4_exported_ensembles_equal_the_live_frozen_ensembles(tmp_path, monkeypatch):
+    """`fuzzyrl export` of a P4 run: the TorchScript file gives the wheel speeds the live, frozen
+    ensembles give on the same laser + sonar readings (ties broken the same way: the live vote
+    draws its tie-break u from a keyed stream, the export uses u = 0.5, so u is pinned here)."""
+    from fuzzyrl.rng import KeyedRNG
+    from fuzzyrl.runs import RunDir, load_checkpoint
+    from trainers import ensemble_tbf as p4
+
+    config = p4.Config(runs=3, max_minutes=1.0, log_every=50, checkpoint_every=200, plots=False)
+    run = RunDir(tmp_path / "run")
+    run.path.mkdir()
+    p4.train(config, run)
+    (path,) = p4.export(run, config)
+    program = torch.jit.load(str(path))
+
+    sim, _ = p4.make_world(config, config.map, seed_offset=7)
+    learner = p4.build_learner(config, sim)
+    learner.load_state_dict(load_checkpoint(run.checkpoint_path(), map_location="cpu")["learner"])
+    learner.freeze()
+    assert int(learner.categories().sum()) > 0, "the short run must have learned some categories"
+    monkeypatch.setattr(KeyedRNG, "uniform", lambda self, shape, mask=None: torch.full(
+        (len(mask), *shape), 0.5))
+    track, every = sim.model.robot.wheel_track, torch.ones(config.runs, dtype=torch.bool)
+    g = torch.Generator().manual_seed(3)
+    compared, seen = 0, set()
+    for _ in range(40):  # drive the robots around the room with random wheel speeds
+        ranges = torch.cat([sim.group("laser"), sim.group("ring")], dim=1)
+        states = learner.observe(p4.observe(sim, config), every)
+        omega, _ = learner.act(states, every)
+        live = p4.wheels(omega, config.speed, track)
+        torch.testing.assert_close(program(ranges), live, rtol=0, atol=1e-6)
+        compared += len(live)
+        seen.update(map(tuple, live.tolist()))
+        sim.step(torch.rand(config.runs, 2, generator=g) * 0.3 - 0.05)
+    assert compared == 40 * config.runs
+    assert len(seen) > 1, "the wheel speeds never changed: nothing was compared"
