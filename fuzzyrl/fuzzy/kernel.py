@@ -1,33 +1,45 @@
-"""A :class:`~fuzzyrl.fuzzy.controller.FuzzyController` compiled into one Warp kernel (inference only).
+"""A :class:`~fuzzyrl.fuzzy.controller.FuzzyController` compiled into one fused kernel (inference only).
 
 The torch module is the reference and the differentiable path; this is its fast twin for
-rollouts, evaluation and robot control steps: one fused kernel, one thread per sample, the
-same maths as :mod:`fuzzyrl.fuzzy.inference` (min/product t-norm; weighted average, singleton COA,
-exact centroid), on CPU or CUDA. It snapshots the controller's parameters: call
+rollouts, evaluation and robot control steps, with no gradients: one fused kernel, the same
+maths as :mod:`fuzzyrl.fuzzy.inference` (min/product t-norm; weighted average, singleton COA,
+exact centroid). It snapshots the controller's parameters: call
 :meth:`ControllerKernel.refresh` after changing them.
 
 >>> kernel = ControllerKernel(flc)          # doctest: +SKIP
 >>> kernel(x)                               # same as flc(x), no autograd   # doctest: +SKIP
 
-Small batches take a recorded launch with preallocated buffers (a robot's control step costs a
-few microseconds rather than the dozens of torch ops of the module); large ones launch directly
-on the caller's tensors.
+Two backends run the same packed controller:
+
+* ``"warp"`` -- a Warp kernel, one thread per sample, on CPU or CUDA. Small batches take a
+  recorded launch with preallocated buffers; large ones launch directly on the caller's tensors.
+* ``"native"`` -- a C kernel (:mod:`fuzzyrl.fuzzy.native`, compiled on first use, CPU only),
+  SIMD over blocks of samples; small batches are one ctypes call on preallocated buffers.
+  float32, or float64 for a float64 controller.
+
+``backend="auto"`` (the default) picks native on the CPU when it compiled and loaded
+(``FUZZYRL_FUZZY_NATIVE=0`` disables it), else Warp; CUDA always runs Warp.
 
 Warp is imported when this module is imported, never by ``import fuzzyrl``.
 """
 
 from __future__ import annotations
 
+import ctypes
+
 import torch
 import warp as wp
 from torch import Tensor
 
 from . import membership as mf
+from . import native
 from .controller import FuzzyController
 
-__all__ = ["ControllerKernel"]
+__all__ = ["ControllerKernel", "BACKENDS"]
 
 _MODES = {"weighted_average": 0, "singleton_coa": 1, "centroid": 2}
+BACKENDS = ("auto", "warp", "native")
+_SMALL = 64  # batches up to this many samples get preallocated buffers (the control-step path)
 
 
 # Packed layout. Integers ``ip``: a header of sizes and offsets, then the shared rule
@@ -171,18 +183,27 @@ def _infer(
 
 
 class ControllerKernel:
-    """Inference of a :class:`FuzzyController` (or a population of them) in one Warp kernel.
+    """Inference of a :class:`FuzzyController` (or a population of them) in one fused kernel.
+
+    Inference only: no gradients flow through it (the module is the differentiable path).
 
     Args:
         controller: the controller to snapshot (piecewise-linear or gaussian input sets; for
             ``defuzz="centroid"`` only ``centroid="exact"``).
         device: torch device for the kernel's buffers (default: the controller's).
+        backend: ``"warp"`` (the Warp kernel, CPU or CUDA), ``"native"`` (the C kernel of
+            :mod:`fuzzyrl.fuzzy.native`, CPU only: SIMD over samples, and a direct ctypes call
+            for control steps) or ``"auto"`` (native on the CPU when it compiled and loaded,
+            else Warp). :attr:`backend` says which one runs.
 
-    ``__call__(x: [*P, *B, I]) -> [*P, *B, O]`` (float32, no gradients); :meth:`step` is the
-    same without the copy of the result, for control loops.
+    ``__call__(x: [*P, *B, I]) -> [*P, *B, O]`` (no gradients; float32, or float64 for a float64
+    controller on the native backend); :meth:`step` is the same without the copy of the result,
+    for control loops.
     """
 
-    def __init__(self, controller: FuzzyController, device: torch.device | str | None = None):
+    def __init__(
+        self, controller: FuzzyController, device: torch.device | str | None = None, backend: str = "auto"
+    ):
         if not isinstance(controller, FuzzyController):
             raise TypeError(
                 f"ControllerKernel compiles a FuzzyController, not a {type(controller).__name__}: the "
@@ -192,21 +213,32 @@ class ControllerKernel:
             )
         if controller.defuzz == "centroid" and controller.centroid != "exact":
             raise ValueError("ControllerKernel supports the exact centroid only (centroid='exact')")
-        from fuzzyrl.warp_util import init, warp_device
-
-        init()
+        if backend not in BACKENDS:
+            raise ValueError(f"backend: {backend!r} is not one of {', '.join(map(repr, BACKENDS))}")
         self.controller = controller
         self.device = torch.device(device) if device is not None else controller.default.device
-        self._wp_device = warp_device(self.device)
         self._cuda = self.device.type == "cuda"
-        self._launch_cache: dict[int, tuple] = {}
+        if backend == "native" and self.device.type != "cpu":
+            raise ValueError(f"backend: 'native' runs on the CPU only, not on device {self.device}; use 'warp'")
+        if backend == "auto":
+            backend = "native" if self.device.type == "cpu" and native.native_available(warn=True) else "warp"
+        self.backend = backend
+        self._native_lib = native.library() if backend == "native" else None  # raises with the reason
+        if backend == "warp":
+            from fuzzyrl.warp_util import init, warp_device
+
+            init()
+            self._wp_device = warp_device(self.device)
+        params_dtype = controller.input_sets.params.dtype
+        self._dtype = torch.float64 if backend == "native" and params_dtype == torch.float64 else torch.float32
+        self._launch_cache: dict[torch.Size, tuple] = {}
         self.refresh()
 
     @torch.no_grad()
     def refresh(self) -> None:
         """Re-read the controller's parameters (after a GA step, an optimiser step, ...)."""
         c = self.controller
-        dev, f32 = self.device, torch.float32
+        dev, dt = self.device, self._dtype
         P = c.batch_shape
         self.batch_shape = P
         n_pop = int(torch.Size(P).numel())
@@ -214,31 +246,31 @@ class ControllerKernel:
         n_in, n_sets = sets.kind.shape
         n_rules, n_out = c.num_rules, c.num_outputs
         mode = _MODES[c.defuzz]
-        params = sets.params.detach().to(f32).reshape(n_pop, n_in, n_sets, 4)
+        params = sets.params.detach().to(dt).reshape(n_pop, n_in, n_sets, 4)
         coef = mf.edge_coefficients(params, sets.kind, sets.valid)
         sigma = params[..., 1]
         member_f = [coef.a, coef.sr, coef.cr, coef.d, coef.sf, coef.cf, params[..., 0],
                     torch.where(sigma > 0, sigma, torch.ones_like(sigma))]
         member_i: list[Tensor] = []
         n_terms = n_slots = n_int = n_lines = 1
-        y = torch.zeros(n_pop, 1)
-        values = torch.zeros(n_pop, 1)
-        plan_f = torch.zeros(n_pop, 1)
+        y = torch.zeros(n_pop, 1, dtype=dt)
+        values = torch.zeros(n_pop, 1, dtype=dt)
+        plan_f = torch.zeros(n_pop, 1, dtype=dt)
         table = order = torch.zeros(n_pop, 1, dtype=torch.long)
         if mode == 0:
-            y = c.rule_outputs().detach().to(f32).reshape(n_pop, n_rules * n_out)
+            y = c.rule_outputs().detach().to(dt).reshape(n_pop, n_rules * n_out)
         else:
             n_terms = c.output_sets.kind.shape[-1]
             t = c._term_table().reshape(n_pop, n_out, n_terms, -1)
             n_slots = t.shape[-1]
             table = torch.where(t >= n_rules, -1, t).reshape(n_pop, -1)
-            values = c.output_sets.peaks().detach().to(f32).reshape(n_pop, -1)
+            values = c.output_sets.peaks().detach().to(dt).reshape(n_pop, -1)
         if mode == 2:
             plan = c._centroid_plan()
             n_int, n_lines = plan.order.shape[-2:]
             shape = (n_pop, n_out * n_int * n_lines)
             order = plan.order.expand(*P, *plan.order.shape[-3:]).reshape(shape)
-            plan_f = torch.cat([f.detach().to(f32).expand(*P, *f.shape[-3:]).reshape(shape) for f in plan[1:]], -1)
+            plan_f = torch.cat([f.detach().to(dt).expand(*P, *f.shape[-3:]).reshape(shape) for f in plan[1:]], -1)
         member_f += [y, values, plan_f]
         member_i = [table, order]
         # float block per member, and the offsets of its fields
@@ -248,7 +280,7 @@ class ControllerKernel:
         i_parts = [m.reshape(n_pop, -1).to(torch.int32).cpu() for m in member_i]
         i_off = torch.tensor([0] + [t.shape[-1] for t in i_parts]).cumsum(0).tolist()
         i_block = torch.cat(i_parts, -1)
-        shared_f = torch.cat([c.rule_weights.to(f32), c.default.to(f32)]).cpu()
+        shared_f = torch.cat([c.rule_weights.to(dt), c.default.to(dt)]).cpu()
         gauss = ((sets.kind == mf.GAUSSIAN) & sets.valid).to(torch.int32).reshape(-1).cpu()
         ant = c.antecedents.to(torch.int32).reshape(-1).cpu()
         head = torch.zeros(_HEADER, dtype=torch.int32)
@@ -268,11 +300,15 @@ class ControllerKernel:
             head[h] = off
         self._ip = torch.cat([head, ant, gauss, i_block.reshape(-1)]).to(dev).contiguous()
         self._fp = torch.cat([shared_f, f_block.reshape(-1)]).to(dev).contiguous()
-        self._ip_wp, self._fp_wp = wp.from_torch(self._ip), wp.from_torch(self._fp)
         self._n_in, self._n_out = n_in, n_out
-        self._scratch_per = n_in * n_sets + n_rules + n_out * n_terms
         self._n_pop = n_pop
         self._launch_cache.clear()
+        if self.backend == "native":
+            self._block = native.block_size(self._native_lib, self._ip, dt)
+            self._native_fn = self._native_lib.infer[dt]
+            return
+        self._ip_wp, self._fp_wp = wp.from_torch(self._ip), wp.from_torch(self._fp)
+        self._scratch_per = n_in * n_sets + n_rules + n_out * n_terms
 
     def _stream(self):
         return wp.stream_from_torch(torch.cuda.current_stream(self.device)) if self.device.type == "cuda" else None
@@ -293,12 +329,50 @@ class ControllerKernel:
         b_shape = x.shape[len(P) : -1]
         return b_shape, int(torch.Size(b_shape).numel())
 
-    def _run(self, x: Tensor) -> tuple[Tensor, Tensor]:
-        """Launch on ``x``: ``(out [*x.shape[:-1], O], fired [*x.shape[:-1]] int32)``.
+    def _job(self, out: Tensor, fired: Tensor | None, n_per: int, scratch: Tensor | None) -> native.Job:
+        return native.Job(self._ip.data_ptr(), self._fp.data_ptr(), out.data_ptr(),
+                          None if fired is None else fired.data_ptr(),
+                          None if scratch is None else scratch.data_ptr(), n_per, 0, 0, self._block)
 
-        For small batches the two tensors are the recorded launch's own buffers, overwritten by
-        the next call of the same shape (the public methods copy what they return).
+    def _run_native(self, x: Tensor, want_fired: bool = True) -> tuple[Tensor, Tensor | None]:
+        """The native backend's :meth:`_run` (``fired`` is None unless ``want_fired``)."""
+        dt = self._dtype
+        if x.dtype != dt or not x.is_contiguous() or not x.is_cpu:
+            x = x.detach().to("cpu", dt).contiguous()
+        hit = self._launch_cache.get(x.shape)
+        if hit is not None:  # control-step path: preallocated buffers and job, one ctypes call
+            fn, job, out, fired = hit[:4]
+            if fn(x.data_ptr(), job):
+                raise MemoryError("fuzzyrl.fuzzy: the native kernel could not allocate its scratch memory")
+            return out, fired
+        b_shape, n_per = self._check(x)
+        total = n_per * self._n_pop
+        lead = x.shape[:-1]
+        if total == 0:
+            return x.new_zeros(*lead, self._n_out), x.new_zeros(lead, dtype=torch.int32)
+        out = torch.empty(*lead, self._n_out, dtype=dt)
+        if total <= _SMALL:
+            fired = torch.empty(lead, dtype=torch.int32)
+            n_scratch = int(self._native_lib.scratch_len(self._ip.data_ptr(), self._block))
+            scratch = torch.empty(n_scratch, dtype=dt)
+            job = self._job(out, fired, n_per, scratch)
+            job.start, job.end = 0, total
+            ref = ctypes.addressof(job)
+            self._launch_cache[x.shape] = (self._native_fn, ref, out, fired, job, scratch)
+            return self._run_native(x, want_fired)
+        fired = torch.empty(lead, dtype=torch.int32) if want_fired else None
+        native.run_jobs(self._native_lib, x, self._job(out, fired, n_per, None), total)
+        return out, fired
+
+    def _run(self, x: Tensor, want_fired: bool = True) -> tuple[Tensor, Tensor]:
+        """Run on ``x``: ``(out [*x.shape[:-1], O], fired [*x.shape[:-1]] int32)``.
+
+        For small batches the two tensors are the recorded launch's (or the native job's) own
+        buffers, overwritten by the next call of the same shape (the public methods copy what
+        they return).
         """
+        if self.backend == "native":
+            return self._run_native(x, want_fired)
         hit = self._launch_cache.get(x.shape)
         if hit is not None:  # control-step path: recorded launch on preallocated buffers
             xbuf, cmd, out, fired = hit
@@ -310,7 +384,7 @@ class ControllerKernel:
         lead = x.shape[:-1]
         if total == 0:
             return x.new_zeros(*lead, self._n_out), x.new_zeros(lead, dtype=torch.int32)
-        small = total <= 64
+        small = total <= _SMALL
         xin = torch.empty(x.shape, device=self.device) if small else x.detach().to(self.device, torch.float32).contiguous()
         if small:
             xin.copy_(x.detach())
@@ -327,19 +401,29 @@ class ControllerKernel:
         return out.clone(), fired.bool()
 
     def __call__(self, x: Tensor) -> Tensor:
-        """``x: [*P, *B, I] -> [*P, *B, O]`` (float32, no gradients)."""
-        return self._run(x)[0].clone()
+        """``x: [*P, *B, I] -> [*P, *B, O]`` (no gradients)."""
+        out = self._run(x, want_fired=False)[0]
+        small = x.shape in self._launch_cache  # a small batch's result is the cached buffer
+        return out.clone() if small or self.backend == "warp" else out
 
     def step(self, x: Tensor) -> Tensor:
         """The control-loop call: like ``__call__`` but returns the kernel's own output buffer.
 
-        For small batches (<= 64 samples) a shape's first call records the launch; later calls
-        copy ``x`` in and replay it, with no allocation. The returned tensor is overwritten by
-        the next call with the same shape: ``.clone()`` it to keep it.
+        For small batches (<= 64 samples) a shape's first call preallocates (native: the
+        output buffers and the C job; Warp: a recorded launch); later calls run with no
+        allocation (native: one ctypes call reading ``x`` in place when it is a contiguous CPU
+        tensor of the kernel's dtype; Warp: copy ``x`` in and replay). The returned tensor is
+        overwritten by the next call with the same shape: ``.clone()`` it to keep it.
         """
         hit = self._launch_cache.get(x.shape)
         if hit is None:
             return self._run(x)[0]
+        if self._native_lib is not None:
+            if x.dtype is self._dtype and x.is_cpu and x.is_contiguous():
+                if hit[0](x.data_ptr(), hit[1]):
+                    raise MemoryError("fuzzyrl.fuzzy: the native kernel could not allocate its scratch memory")
+                return hit[2]
+            return self._run_native(x)[0]
         xbuf, cmd, out, _ = hit
         xbuf.copy_(x.detach())
         cmd.launch(stream=self._stream() if self._cuda else None)

@@ -1,0 +1,179 @@
+"""The native CPU backend of :class:`~fuzzyrl.fuzzy.kernel.ControllerKernel`: build, cache, load, call.
+
+Inference only (no gradients): the differentiable path is the torch module. The kernel is
+``inference_kernel.c`` next to this file (package data), one type-generic body compiled for
+``float`` and ``double`` (``fz_infer_f32``, ``fz_infer_f64``). It reads the same packed controller
+as the Warp kernel and processes a batch in blocks of samples with the set, rule and output loops
+outside the per-sample loop, so the compiler vectorises every stage (SIMD over samples).
+
+It is compiled on first use with the system C compiler and cached, with the compiler search
+and cache directory of the Fuzzy ART kernel (:mod:`fuzzyrl.art.native`: ``$CC``, else ``cc``,
+``gcc`` or ``clang``; ``-O3 -ffp-contract=off``, plus ``-march=native`` where the compiler takes
+it; ``$FUZZYRL_CACHE_DIR``, the file name keyed on source, compiler, flags and machine), and
+loaded with ``ctypes``. Set ``FUZZYRL_FUZZY_NATIVE=0`` to disable it; :func:`native_available`
+says whether it loaded (and :func:`native_error` why not). Without a compiler the Warp kernel
+and the torch module still work.
+
+A call is described by one :class:`Job` (pointers, sizes, the sample range), so a control loop
+can build it once and call the kernel with two arguments (:meth:`NativeLibrary.infer`).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import tempfile
+import threading
+import warnings
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import torch
+
+from fuzzyrl.art.native import _cache_dir
+
+__all__ = ["Job", "native_available", "native_error", "library", "block_size", "run_jobs"]
+
+# the C source, shipped as package data (pyproject.toml: [tool.setuptools.package-data])
+_KERNEL_FILE = Path(__file__).with_name("inference_kernel.c")
+_FLAGS = ["-O3", "-ffp-contract=off", "-fno-strict-aliasing", "-fPIC", "-shared", "-std=gnu99"]
+_ENV = "FUZZYRL_FUZZY_NATIVE"
+_NATIVE: dict = {"lib": None, "error": None, "tried": False, "warned": False}
+_LOCK = threading.Lock()
+_POOL: ThreadPoolExecutor | None = None
+_SCRATCH_BYTES = 32 * 1024  # a block's scratch fits a core's L1 data cache
+_MIN_PER_THREAD = 32_768  # samples below which a thread hand-off costs more than it saves
+
+
+class Job(ctypes.Structure):
+    """One kernel call (the C ``fz_job``): the packed controller, the output buffers and the
+    samples ``start .. end - 1`` of a ``[P * n_per, I]`` input, in blocks of ``block`` samples."""
+
+    _fields_ = [
+        ("ip", ctypes.c_void_p),  # int32 packed header, antecedents, tables
+        ("fp", ctypes.c_void_p),  # packed floats, of the call's dtype
+        ("out", ctypes.c_void_p),  # [P * n_per, O]
+        ("fired", ctypes.c_void_p),  # [P * n_per] int32, or None
+        ("scratch", ctypes.c_void_p),  # fz_scratch_len(ip, block) scalars, or None (allocated per call)
+        ("n_per", ctypes.c_int64),
+        ("start", ctypes.c_int64),
+        ("end", ctypes.c_int64),
+        ("block", ctypes.c_int64),
+    ]
+
+
+class NativeLibrary:
+    """The loaded shared library: ``infer[dtype](x_ptr, job_ptr) -> 0`` (1: out of memory)."""
+
+    def __init__(self, lib: ctypes.CDLL):
+        self.lib = lib
+        self.infer = {}
+        for dtype, name in ((torch.float32, "fz_infer_f32"), (torch.float64, "fz_infer_f64")):
+            f = getattr(lib, name)
+            f.restype = ctypes.c_int
+            f.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+            self.infer[dtype] = f
+        self.scratch_len = lib.fz_scratch_len
+        self.scratch_len.restype = ctypes.c_int64
+        self.scratch_len.argtypes = [ctypes.c_void_p, ctypes.c_int64]
+
+
+def _compile() -> NativeLibrary:
+    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
+    if not cc:
+        raise RuntimeError("no C compiler found (set CC, or install gcc/clang)")
+    src = _KERNEL_FILE.read_text()
+    key = hashlib.sha256(
+        "\0".join([src, cc, " ".join(_FLAGS), platform.machine(), platform.processor(), platform.node()]).encode()
+    ).hexdigest()[:16]
+    lib_path = _cache_dir() / f"fuzzy_inference_{key}.so"
+    if not lib_path.exists():
+        lib_path.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=lib_path.parent) as tmp:
+            c_file = Path(tmp).absolute() / "inference_kernel.c"  # absolute: the file includes itself
+            c_file.write_text(src)
+            out = Path(tmp) / "fuzzy_inference.so"
+            errors = []
+            for flags in (_FLAGS + ["-march=native"], _FLAGS):  # -march=native where known (AVX)
+                res = subprocess.run([cc, *flags, str(c_file), "-o", str(out), "-lm"], capture_output=True, text=True)
+                if res.returncode == 0:
+                    os.replace(out, lib_path)  # atomic: a concurrent build never sees half a file
+                    break
+                errors.append(res.stderr.strip()[-2000:])
+            else:
+                raise RuntimeError(f"compiling inference_kernel.c with {cc} failed:\n" + "\n".join(errors))
+    return NativeLibrary(ctypes.CDLL(str(lib_path)))
+
+
+def native_available(warn: bool = False) -> bool:
+    """Whether the native kernel compiled and loaded (compiles it on the first call).
+
+    Set ``FUZZYRL_FUZZY_NATIVE=0`` to disable it. With ``warn``, a failure (other than being
+    disabled) is reported once.
+    """
+    with _LOCK:
+        if not _NATIVE["tried"]:
+            _NATIVE["tried"] = True
+            if os.environ.get(_ENV, "1") == "0":
+                _NATIVE["error"] = f"disabled by {_ENV}=0"
+            else:
+                try:
+                    _NATIVE["lib"] = _compile()
+                except Exception as err:  # no compiler, odd platform: the Warp kernel still works
+                    _NATIVE["error"] = str(err)
+        if _NATIVE["lib"] is None and warn and not _NATIVE["warned"]:
+            _NATIVE["warned"] = True
+            if not _NATIVE["error"].startswith("disabled"):
+                warnings.warn(f"fuzzyrl.fuzzy: native inference kernel unavailable ({_NATIVE['error']})", stacklevel=3)
+        return _NATIVE["lib"] is not None
+
+
+def native_error() -> str | None:
+    """Why the native kernel is not available (None if it loaded or was not tried yet)."""
+    return _NATIVE["error"]
+
+
+def library() -> NativeLibrary:
+    """The loaded library; raises ``RuntimeError`` naming the reason when it is unavailable."""
+    if not native_available():
+        raise RuntimeError(f"the native fuzzy inference kernel is unavailable: {_NATIVE['error']}")
+    return _NATIVE["lib"]
+
+
+def block_size(lib: NativeLibrary, ip: torch.Tensor, dtype: torch.dtype) -> int:
+    """Samples per block: as many as keep a block's scratch within ``_SCRATCH_BYTES`` (8 to 256,
+    a multiple of 8: whole AVX vectors)."""
+    per_sample = int(lib.scratch_len(ip.data_ptr(), 1)) * torch.empty((), dtype=dtype).element_size()
+    return max(8, min(256, _SCRATCH_BYTES // per_sample) // 8 * 8)
+
+
+def _pool(n: int) -> ThreadPoolExecutor:
+    global _POOL
+    if _POOL is None or _POOL._max_workers < n:
+        _POOL = ThreadPoolExecutor(max_workers=n, thread_name_prefix="fuzzyrl-fuzzy")
+    return _POOL
+
+
+def run_jobs(lib: NativeLibrary, x: torch.Tensor, job: Job, total: int) -> None:
+    """Run ``job`` over samples ``0 .. total - 1`` of the contiguous CPU input ``x``, split over
+    ``torch.get_num_threads()`` threads for large batches (ctypes releases the GIL)."""
+    fn = lib.infer[x.dtype]
+    xp = x.data_ptr()
+    n_threads = max(1, min(torch.get_num_threads(), total // _MIN_PER_THREAD))
+    if n_threads == 1:
+        job.start, job.end, job.scratch = 0, total, None
+        codes = [fn(xp, ctypes.byref(job))]
+    else:
+        bounds = [total * t // n_threads for t in range(n_threads + 1)]
+        jobs = []
+        for t in range(n_threads):
+            j = Job.from_buffer_copy(job)
+            j.start, j.end, j.scratch = bounds[t], bounds[t + 1], None
+            jobs.append(j)
+        codes = list(_pool(n_threads).map(lambda j: fn(xp, ctypes.byref(j)), jobs))
+    if any(codes):
+        raise MemoryError("fuzzyrl.fuzzy: the native kernel could not allocate its scratch memory")
