@@ -2,7 +2,7 @@
 # right-turn corridor, 10 seeds per factor; generations until out of the corridor (at most 40). P1: the true length (1) converges fastest (4
 # iterations).
 trainer: online_fcs
-maps: [configs/maps/p1_right_turn.json]
+maps: [maps/p1_right_turn.json]
 seeds: 10
 steps: 30000
 stop: escape

@@ -5,7 +5,7 @@
 # measure the halving of eq 10's distance after 6 generations, not the turn.) P1: no solution at pm 0, 0.1 and 1.0; fastest at
 # pc 1.0 with pm 0.5 (4 iterations) and 0.7.
 trainer: online_fcs
-maps: [configs/maps/p1_right_turn.json]
+maps: [maps/p1_right_turn.json]
 seeds: 10
 steps: 30000
 stop: escape

@@ -2,8 +2,11 @@
 
 ::
 
+    fuzzyrl --version
     fuzzyrl list                          configs found (./configs and the repository's)
     fuzzyrl train CONFIG [key=value ...]  run a trainer from a YAML preset, with overrides
+    fuzzyrl train --resume RUN [--extend] [threads=N device=D]
+                                          continue a killed run from its last checkpoint
     fuzzyrl sweep CONFIG [key=[v1,v2,...] ...] [--seeds N] [--per-trial K]
                   [--address local|auto|HOST:PORT|ray://HOST:PORT] [--workers N] [--resume DIR]
                                           a grid x seeds as trials, on Ray Tune or in process
@@ -17,7 +20,23 @@
 A trainer is a module ``fuzzyrl.trainers.<name>`` with a ``Config`` dataclass and
 ``train(config, run) -> dict``; optional ``evaluate(run, map=None) -> dict`` and
 ``export(run) -> list[Path]``; for ``fuzzyrl sweep``, the ``SWEEP_*`` names and ``sweep_*``
-functions :mod:`fuzzyrl.sweep` describes. A YAML preset names its trainer in its ``trainer:`` key.
+functions :mod:`fuzzyrl.sweep` describes. A YAML preset names its trainer in its ``trainer:`` key,
+one of :data:`TRAINERS`. Optional module attributes: ``validate(config)`` (checks that need the
+trainer's world: maps resolvable, sizes within :data:`fuzzyrl.config.MEMORY_BUDGET_BYTES`),
+``PATH_KEYS`` (keys holding map or lesson files, resolved relative to the preset's folder) and
+``EXTEND_KEYS`` (budget keys ``--extend`` may raise).
+
+Errors: a user error (a bad config, key, value, file or run directory) is one line on stderr,
+``fuzzyrl: ...``, naming the key, the value and what is allowed, with exit status 2 and no
+traceback; ``--debug`` (before the command) shows the traceback. ``fuzzyrl train`` validates the
+whole config (the trainer's ``Config`` checks and ``validate``) before the run directory is made.
+
+Resume: ``fuzzyrl train --resume RUN`` reads the run's own ``config.yaml`` (a CONFIG given as
+well must describe the same run). Only the runtime keys :data:`RUNTIME_KEYS` (``threads``,
+``device``) may differ; any other override that changes a value is an error naming the key. A
+finished run (``results.json`` present) is refused unless ``--extend`` is given; ``--extend``
+also allows raising the trainer's ``EXTEND_KEYS`` (e.g. P1's ``steps``), recorded in
+``config.yaml``. A device change continues the run but is not promised to give the same numbers.
 """
 
 from __future__ import annotations
@@ -30,9 +49,27 @@ import runpy
 import sys
 from pathlib import Path
 
-__all__ = ["main", "BENCHMARKS", "find_configs", "resolve_config"]
+__all__ = ["main", "BENCHMARKS", "TRAINERS", "RUNTIME_KEYS", "UserError", "find_configs", "resolve_config"]
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
+
+TRAINERS = {
+    "approach_ball": "P0: approach-ball behaviour (fuzzy Q structure, then a real GA)",
+    "online_fcs": "P1: on-line GA fuzzy classifier system, maze escape",
+    "q_teaching": "P2: Q(lambda) with a teacher, soccer plays",
+    "dogged": "P3: dogged learning from demonstration",
+    "ensemble_tbf": "P4: TBF ensembles of Fuzzy ART learners, wall following",
+    "ppo": "PPO on the wheeled or soccer env (TorchRL)",
+}
+"""the trainers a config may name (``trainer:``); nothing else is ever imported by name"""
+
+RUNTIME_KEYS = ("threads", "device")
+"""config keys a resumed run may change: they do not change what the run computes (a device
+change may change the rounding of what follows)"""
+
+
+class UserError(Exception):
+    """An error in what the user gave (shown as one line, exit status 2, no traceback)."""
 
 BENCHMARKS = {
     "fuzzy": "fuzzy_inference.py",
@@ -75,16 +112,28 @@ def resolve_config(name: str) -> Path:
     if name in configs:
         return configs[name]
     known = ", ".join(sorted(configs)) or "(none)"
-    raise SystemExit(f"fuzzyrl: no config {name!r} (a YAML file or one of: {known})")
+    raise UserError(f"no config {name!r} (a YAML file or one of: {known})")
 
 
-def _trainer_module(name: str):
+def _trainer_module(name):
+    """The module of a trainer named in :data:`TRAINERS` (any other name is refused, unimported)."""
+    if not isinstance(name, str) or name not in TRAINERS:
+        raise UserError(f"trainer: {name!r} is not one of {', '.join(TRAINERS)}")
+    return importlib.import_module(f"fuzzyrl.trainers.{name}")
+
+
+def _load(module, preset, overrides, source: str):
+    """The trainer's config from a preset and overrides, validated in full (``Config`` checks,
+    then the module's ``validate``); errors name ``source``."""
+    from .config import ConfigError, load_config
+
     try:
-        return importlib.import_module(f"fuzzyrl.trainers.{name}")
-    except ModuleNotFoundError as err:
-        if err.name == f"fuzzyrl.trainers.{name}":
-            raise SystemExit(f"fuzzyrl: unknown trainer {name!r} (no module fuzzyrl.trainers.{name})") from None
-        raise
+        config = load_config(module.Config, preset, overrides)
+        if hasattr(module, "validate"):
+            module.validate(config)
+    except ConfigError as err:
+        raise UserError(f"{source}: {err}") from None
+    return config
 
 
 def _set_threads(n: int | None) -> None:
@@ -111,30 +160,102 @@ def cmd_list(args) -> int:
     return 0
 
 
-def cmd_train(args) -> int:
-    from .config import ConfigError, load_config, read_preset
-    from .runs import RunDir, atomic_write_text
+def _preset_of(path: Path, module=None) -> tuple[str, dict]:
+    """(trainer name, preset) of a YAML file; map paths in it resolved relative to its folder."""
+    from .config import read_preset, resolve_paths
 
-    path = resolve_config(args.config)
     preset = read_preset(path)
     trainer = preset.get("trainer")
     if not trainer:
-        raise SystemExit(f"fuzzyrl: {path} has no 'trainer:' key")
-    module = _trainer_module(trainer)
-    try:
-        config = load_config(module.Config, preset, args.overrides)
-    except ConfigError as err:
-        raise SystemExit(f"fuzzyrl: {path.name}: {err}") from None
-    _set_threads(getattr(config, "threads", None))
-    if args.resume:
-        run = RunDir.open(args.resume)
-    else:
-        run = RunDir.create(path.stem, root=args.runs)
-    from .config import config_to_yaml
+        raise UserError(f"{path}: no 'trainer:' key (one of {', '.join(TRAINERS)})")
+    module = module or _trainer_module(trainer)
+    keys = getattr(module, "PATH_KEYS", ())
+    return trainer, resolve_paths(preset, keys, path.parent)
 
-    if not args.resume:
+
+def _changed(a, b, prefix: str = "") -> list[str]:
+    """Dotted keys whose values differ between two config dicts."""
+    out = []
+    for k in sorted(set(a) | set(b), key=str):
+        key = f"{prefix}{k}"
+        va, vb = a.get(k), b.get(k)
+        if isinstance(va, dict) and isinstance(vb, dict):
+            out += _changed(va, vb, key + ".")
+        elif va != vb:
+            out.append(key)
+    return out
+
+
+def _resume_config(args):
+    """The config of ``--resume RUN``: the run's own, with only runtime (and, with ``--extend``,
+    budget) keys changed. Returns (run, trainer, module, config, rewrite config.yaml)."""
+    from .config import config_to_dict, read_preset
+    from .runs import RunDir
+
+    run = _open_rundir(args.resume)
+    trainer = _run_trainer(run)
+    module = _trainer_module(trainer)
+    saved = _load(module, read_preset(run.config_path), [], f"{run.config_path}")
+    if args.config:
+        path = resolve_config(args.config)
+        given_trainer, preset = _preset_of(path)
+        if given_trainer != trainer:
+            raise UserError(f"--resume {run.path}: the run is trainer {trainer!r}, {path} is {given_trainer!r}")
+        source = path.name
+    else:
+        preset, source = read_preset(run.config_path), f"{run.config_path}"
+    config = _load(module, preset, args.overrides, source)
+    before, after = config_to_dict(saved), config_to_dict(config)
+    extend = tuple(getattr(module, "EXTEND_KEYS", ())) if args.extend else ()
+    for key in _changed(before, after):
+        if key in RUNTIME_KEYS or key in extend:
+            continue
+        allowed = ", ".join(RUNTIME_KEYS + extend)
+        hint = f"; --extend allows raising {', '.join(module.EXTEND_KEYS)}" if getattr(module, "EXTEND_KEYS", ()) and not args.extend else ""
+        raise UserError(f"{key}: {_get(after, key)!r} differs from the run's {_get(before, key)!r} "
+                        f"(--resume {run.path} keeps the run's config.yaml; only {allowed} may change{hint})")
+    for key in extend:
+        if _get(after, key) < _get(before, key):
+            raise UserError(f"{key}: {_get(after, key)!r} is below the run's {_get(before, key)!r} (--extend only raises it)")
+    finished = (run.path / "results.json").is_file()
+    if finished and not args.extend:
+        raise UserError(f"--resume {run.path}: the run has finished (results.json is there); give --extend "
+                        "to continue it" + (f" with a larger {' / '.join(module.EXTEND_KEYS)}"
+                                            if getattr(module, "EXTEND_KEYS", ()) else ""))
+    rewrite = any(_get(before, k) != _get(after, k) for k in extend)
+    return RunDir(run.path), trainer, module, config, rewrite
+
+
+def _get(d: dict, key: str):
+    for part in key.split("."):
+        d = d.get(part) if isinstance(d, dict) else None
+    return d
+
+
+def cmd_train(args) -> int:
+    from .config import config_to_yaml
+    from .runs import RunDir, atomic_write_text
+
+    if args.config and "=" in args.config and not Path(args.config).is_file():
+        args.overrides, args.config = [args.config, *args.overrides], None  # `train --resume RUN key=value`
+    if args.resume:
+        run, trainer, module, config, rewrite = _resume_config(args)
+        if rewrite:
+            atomic_write_text(run.config_path, f"# trainer: {trainer}\n" + config_to_yaml(config))
+    else:
+        if args.extend:
+            raise UserError("--extend: only with --resume RUN")
+        if not args.config:
+            raise UserError("train: the following arguments are required: config (a YAML file or a name from "
+                            "`fuzzyrl list`), or --resume RUN")
+        path = resolve_config(args.config)
+        trainer, preset = _preset_of(path)
+        module = _trainer_module(trainer)
+        config = _load(module, preset, args.overrides, path.name)  # everything checked: then the run directory
+        run = RunDir.create(path.stem, root=args.runs)
         atomic_write_text(run.config_path, f"# trainer: {trainer}\n" + config_to_yaml(config))
         atomic_write_text(run.path / "trainer.txt", trainer + "\n")
+    _set_threads(getattr(config, "threads", None))
     print(f"run directory: {run.path}")
     summary = module.train(config, run)
     table = run.path / "results.md"
@@ -180,21 +301,44 @@ def cmd_sweep(args) -> int:
     return 0
 
 
-def _open_run(path: str):
-    from .config import load_config, read_preset
+def _open_rundir(path: str):
     from .runs import RunDir
 
-    run = RunDir.open(path)
-    trainer = (run.path / "trainer.txt").read_text().strip()
-    module = _trainer_module(trainer)
-    config = load_config(module.Config, read_preset(run.config_path))
+    try:
+        return RunDir.open(path)
+    except (FileNotFoundError, NotADirectoryError) as err:
+        raise UserError(str(err)) from None
+
+
+def _run_trainer(run) -> str:
+    f = run.path / "trainer.txt"
+    if not f.is_file():
+        raise UserError(f"{run.path} is not a run directory (no trainer.txt)")
+    return f.read_text(errors="replace").strip()
+
+
+def _open_run(path: str):
+    from .config import read_preset
+
+    run = _open_rundir(path)
+    module = _trainer_module(_run_trainer(run))
+    config = _load(module, read_preset(run.config_path), [], f"{run.config_path}")
+    if not run.checkpoint_path().is_file() and not any(run.path.glob("checkpoints/*.pt")):
+        raise UserError(f"{run.path}: no checkpoint yet (train it first, or --resume it)")
     return run, module, config
 
 
 def cmd_eval(args) -> int:
     run, module, config = _open_run(args.run)
     if not hasattr(module, "evaluate"):
-        raise SystemExit(f"fuzzyrl: trainer {module.__name__} has no evaluate()")
+        raise UserError(f"trainer {module.__name__} has no evaluate()")
+    if args.map and hasattr(module, "check_map"):
+        from .config import ConfigError
+
+        try:
+            module.check_map("--map", args.map)
+        except ConfigError as err:
+            raise UserError(str(err)) from None
     result = module.evaluate(run, config, map=args.map)
     if args.json:
         print(json.dumps(result, default=float))
@@ -207,7 +351,16 @@ def cmd_eval(args) -> int:
 def cmd_export(args) -> int:
     run, module, config = _open_run(args.run)
     if not hasattr(module, "export"):
-        raise SystemExit(f"fuzzyrl: trainer {module.__name__} has no export()")
+        raise UserError(f"trainer {module.__name__} has no export()")
+    results = run.path / "results.json"
+    if results.is_file():  # say so when no learner succeeded (the export then holds learner 0)
+        try:
+            rate = json.loads(results.read_text()).get("success_rate")
+        except (ValueError, AttributeError):
+            rate = None
+        if rate == 0:
+            print(f"fuzzyrl: warning: no learner of {run.path} succeeded (success_rate 0); "
+                  "exporting learner 0's controller", file=sys.stderr)
     for p in module.export(run, config):
         print(p)
     return 0
@@ -217,10 +370,10 @@ def cmd_bench(args) -> int:
     names = list(BENCHMARKS) if args.name == "all" else [args.name]
     for name in names:
         if name not in BENCHMARKS:
-            raise SystemExit(f"fuzzyrl: unknown benchmark {name!r} (one of: all, {', '.join(BENCHMARKS)})")
+            raise UserError(f"unknown benchmark {name!r} (one of: all, {', '.join(BENCHMARKS)})")
         script = REPO_ROOT / "benchmarks" / BENCHMARKS[name]
         if not script.is_file():
-            raise SystemExit(f"fuzzyrl: {script} not found (benchmarks ship with the repository checkout)")
+            raise UserError(f"{script} not found (benchmarks ship with the repository checkout)")
         argv = [str(script)] + (["--json"] if args.json else []) + list(args.rest)
         old = sys.argv
         try:
@@ -234,8 +387,9 @@ def cmd_bench(args) -> int:
 def cmd_demo(args) -> int:
     demo = REPO_ROOT / "configs" / "demo.yaml"
     if not demo.is_file():
-        raise SystemExit(f"fuzzyrl: {demo} not found (the demo config ships with the repository checkout)")
-    return cmd_train(argparse.Namespace(config=str(demo), overrides=args.overrides, resume=None, runs=args.runs))
+        raise UserError(f"{demo} not found (the demo config ships with the repository checkout)")
+    return cmd_train(argparse.Namespace(config=str(demo), overrides=args.overrides, resume=None, extend=False,
+                                        runs=args.runs))
 
 
 def cmd_teach(args) -> int:
@@ -246,12 +400,18 @@ def cmd_teach(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="fuzzyrl", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--version", action="version", version=f"fuzzyrl {_version()}")
+    parser.add_argument("--debug", action="store_true", help="show the traceback of an error")
     sub = parser.add_subparsers(dest="command", required=True)
     sub.add_parser("list", help="list the configs found").set_defaults(func=cmd_list)
     p = sub.add_parser("train", help="train from a config")
-    p.add_argument("config", help="a YAML preset path or a config name from `fuzzyrl list`")
+    p.add_argument("config", nargs="?", help="a YAML preset path or a config name from `fuzzyrl list` "
+                   "(with --resume: optional, must describe the run)")
     p.add_argument("overrides", nargs="*", help="key=value overrides")
-    p.add_argument("--resume", metavar="RUN", help="resume the run in this directory from its last checkpoint")
+    p.add_argument("--resume", metavar="RUN", help="resume the run in this directory from its last checkpoint "
+                   f"(its config.yaml; only {', '.join(RUNTIME_KEYS)} may be changed)")
+    p.add_argument("--extend", action="store_true", help="with --resume: continue a finished run (and allow "
+                   "raising its budget, e.g. steps)")
     p.add_argument("--runs", default="runs", help="parent directory for new runs (default: runs)")
     p.set_defaults(func=cmd_train)
     p = sub.add_parser("sweep", help="a grid of configs x seeds as trials (Ray Tune or in process)")
@@ -291,7 +451,23 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("fuzzyrl")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def _user_errors() -> tuple[type[BaseException], ...]:
+    from .config import ConfigError
+
+    return (UserError, ConfigError, FileNotFoundError, NotADirectoryError, IsADirectoryError, PermissionError)
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run the command line; a user error prints one line to stderr and exits with status 2."""
     os.environ.setdefault("PYTHONUNBUFFERED", "1")
     parser = build_parser()
     args, extra = parser.parse_known_args(argv)
@@ -299,7 +475,19 @@ def main(argv: list[str] | None = None) -> int:
         args.grid += extra  # grid items given after an option (`--seeds 2 steps=300`)
     elif extra:
         parser.error(f"unrecognized arguments: {' '.join(extra)}")
-    return int(args.func(args) or 0)
+    try:
+        return int(args.func(args) or 0)
+    except SystemExit as err:  # a message from a command (e.g. fuzzyrl sweep's checks)
+        if args.debug or err.code is None or isinstance(err.code, int):
+            raise
+        msg = str(err.code)
+        print(msg if msg.startswith("fuzzyrl") else f"fuzzyrl: {msg}", file=sys.stderr)
+        raise SystemExit(2) from None
+    except _user_errors() as err:
+        if args.debug:
+            raise
+        print(f"fuzzyrl: {' '.join(str(err).split())}", file=sys.stderr)
+        raise SystemExit(2) from None
 
 
 if __name__ == "__main__":

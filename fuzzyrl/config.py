@@ -1,10 +1,20 @@
 """Typed experiment configs: a dataclass per trainer, YAML presets, ``key=value`` overrides.
 
 A config is a plain ``@dataclass`` living next to the code it configures, with a one-line
-docstring under each field and range checks in ``__post_init__`` (use :func:`check_range` and
-:func:`check_choice`, which raise :class:`ConfigError` naming the key and the allowed values).
-OmegaConf structured configs do the merging: an unknown key, a value of the wrong type or a
-bad override is an error that names the full key.
+docstring under each field and range checks in ``__post_init__`` (use :func:`check_range`,
+:func:`check_choice`, :func:`check_list` and :func:`check_memory`, which raise
+:class:`ConfigError` naming the key, the value and what is allowed). OmegaConf structured
+configs do the merging: an unknown key, a value of the wrong type or a bad override is an error
+that names the full key. Every float anywhere in a loaded config must be finite.
+
+Interpolation is limited to references to other keys (``${fcs.pm}``): a resolver
+(``${oc.env:HOME}``, ``${now:}``, any ``${name:...}``) is refused, so a config can neither read
+the environment nor run code. YAML errors, interpolation errors and bad overrides are all
+one-line :class:`ConfigError` messages.
+
+Sizes: :data:`MEMORY_BUDGET_BYTES` (16 GiB) is the most memory a config may ask for, by the
+trainer's own estimate (:func:`check_memory`); a larger run is refused with the estimate and the
+cap before anything is allocated.
 
 YAML files in ``configs/`` are presets, not a second schema. Each holds a top-level
 ``trainer:`` key (the module in :mod:`fuzzyrl.trainers` that runs it) and the fields of that
@@ -29,14 +39,21 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
 __all__ = [
     "ConfigError",
+    "MEMORY_BUDGET_BYTES",
     "check_range",
     "check_choice",
+    "check_list",
+    "check_memory",
+    "check_finite",
+    "check_interpolations",
+    "resolve_paths",
     "load_config",
     "read_preset",
     "config_to_yaml",
@@ -48,6 +65,12 @@ T = TypeVar("T")
 
 class ConfigError(ValueError):
     """A config key is unknown, or its value is of the wrong type or out of range."""
+
+
+MEMORY_BUDGET_BYTES = 16 * 2**30
+"""the most memory [bytes] one run's config may ask for, by its trainer's estimate (16 GiB)"""
+
+_REFERENCE = re.compile(r"\$\{[A-Za-z_][A-Za-z0-9_]*(?:\.[A-Za-z_][A-Za-z0-9_]*)*\}")
 
 
 def check_range(
@@ -84,6 +107,120 @@ def check_choice(key: str, value: Any, choices: Iterable[Any]) -> None:
         raise ConfigError(f"{key}: {value!r} is not one of {allowed}")
 
 
+def check_list(
+    key: str,
+    values: Sequence[Any],
+    low: float | None = None,
+    high: float | None = None,
+    *,
+    length: int | None = None,
+    min_length: int = 0,
+    low_open: bool = False,
+    high_open: bool = False,
+) -> None:
+    """Raise :class:`ConfigError` unless ``values`` has the length asked for and every item is a
+    finite number in the interval (as :func:`check_range`; items are named ``key[i]``)."""
+    n = len(values)
+    if length is not None and n != length:
+        raise ConfigError(f"{key}: {list(values)!r} has {n} values, expected {length}")
+    if n < min_length:
+        raise ConfigError(f"{key}: {list(values)!r} has {n} values, expected at least {min_length}")
+    for i, v in enumerate(values):
+        check_range(f"{key}[{i}]", v, low, high, low_open=low_open, high_open=high_open)
+
+
+def _bytes(n: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if n < 1024 or unit == "PiB":
+            return f"{n:.3g} {unit}"
+        n /= 1024
+    return f"{n:.3g} PiB"
+
+
+def check_memory(key: str, value: int, per_item_bytes: float, *, fixed_bytes: float = 0.0,
+                 budget: float | None = None, what: str = "items") -> None:
+    """Raise :class:`ConfigError` if ``fixed_bytes + value * per_item_bytes`` exceeds the budget.
+
+    ``per_item_bytes`` is the trainer's estimate of the memory one item (learner, robot, world)
+    needs; the message gives the estimate, the budget (:data:`MEMORY_BUDGET_BYTES` unless
+    ``budget`` is given) and the largest ``value`` that fits.
+    """
+    budget = MEMORY_BUDGET_BYTES if budget is None else budget
+    need = fixed_bytes + float(value) * per_item_bytes
+    if need > budget:
+        cap = max(0, int((budget - fixed_bytes) // per_item_bytes))
+        raise ConfigError(f"{key}: {value!r} {what} need about {_bytes(need)} (estimate), more than the "
+                          f"memory budget of {_bytes(budget)}; at most {cap}")
+
+
+def check_finite(config: Any, prefix: str = "") -> None:
+    """Raise :class:`ConfigError` naming the first non-finite float in a dataclass config
+    (nested dataclasses, lists and dicts are walked)."""
+
+    def walk(value: Any, key: str) -> None:
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ConfigError(f"{key}: {value!r} is not a finite number")
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            for f in dataclasses.fields(value):
+                walk(getattr(value, f.name), f"{key}.{f.name}" if key else f.name)
+        elif isinstance(value, (list, tuple)):
+            for i, v in enumerate(value):
+                walk(v, f"{key}[{i}]")
+        elif isinstance(value, dict):
+            for k, v in value.items():
+                walk(v, f"{key}.{k}" if key else str(k))
+
+    walk(config, prefix)
+
+
+def check_interpolations(data: Any, where: str = "", *, allow_references: bool = True) -> None:
+    """Refuse any ``${...}`` in the strings of ``data`` other than a reference to another key
+    (``${fcs.pm}``; none at all if ``allow_references`` is false). Resolvers such as
+    ``${oc.env:HOME}`` would read the environment or run code."""
+
+    def walk(value: Any, key: str) -> None:
+        if isinstance(value, str) and "${" in value:
+            rest = _REFERENCE.sub("", value) if allow_references else value
+            if "${" in rest:
+                allowed = "only references to other keys, e.g. ${seed}" if allow_references else "no interpolation"
+                raise ConfigError(f"{key or where}: {value!r}: interpolation not allowed ({allowed}; "
+                                  "resolvers such as ${oc.env:...} are refused)")
+        elif isinstance(value, dict):
+            for k, v in value.items():
+                walk(v, f"{key}.{k}" if key else str(k))
+        elif isinstance(value, (list, tuple)):
+            for i, v in enumerate(value):
+                walk(v, f"{key}[{i}]")
+
+    walk(data, "")
+
+
+def resolve_paths(preset: dict[str, Any], keys: Iterable[str], base: str | Path) -> dict[str, Any]:
+    """Map file paths in a preset, relative to the preset's folder ``base``, made absolute.
+
+    For each top-level key in ``keys`` (a string or a list of strings), a relative path that
+    names an existing file under ``base`` is replaced by its absolute path; anything else (a
+    built-in map name, an absolute path, a path relative to the working directory) is kept, so
+    ``maps: [maps/p1_right_turn.json]`` in ``configs/x.yaml`` works from any working directory.
+    """
+    base = Path(base)
+    out = dict(preset)
+
+    def one(v: Any) -> Any:
+        if isinstance(v, str) and v and not Path(v).is_absolute() and (base / v).is_file():
+            return str((base / v).resolve())
+        return v
+
+    for k in keys:
+        if k in out:
+            out[k] = [one(v) for v in out[k]] if isinstance(out[k], list) else one(out[k])
+    return out
+
+
+def _one_line(err: BaseException) -> str:
+    return " ".join(str(err).split())
+
+
 def _omegaconf():
     from omegaconf import OmegaConf  # imported lazily: `import fuzzyrl` stays torch-only
 
@@ -98,11 +235,18 @@ def read_preset(path: str | Path) -> dict[str, Any]:
     OmegaConf = _omegaconf()
     try:
         node = OmegaConf.load(path)
-    except Exception as err:  # yaml.YAMLError and friends
-        raise ConfigError(f"{path}: not valid YAML: {err}") from err
-    data = OmegaConf.to_container(node, resolve=True)
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path}: a config file must hold a mapping of keys, got {type(data).__name__}")
+    except Exception as err:  # yaml.YAMLError, UnicodeDecodeError, OmegaConf's own errors
+        raise ConfigError(f"{path}: not valid YAML: {_one_line(err)}") from None
+    if not OmegaConf.is_dict(node):
+        raise ConfigError(f"{path}: a config file must hold a mapping of keys, got {type(node).__name__}")
+    raw = OmegaConf.to_container(node, resolve=False)
+    check_interpolations(raw, str(path))
+    try:
+        data = OmegaConf.to_container(node, resolve=True)
+    except Exception as err:  # an interpolation to a missing key, a cycle
+        key = getattr(err, "full_key", None)
+        raise ConfigError(f"{path}: {key + ': ' if key else ''}{_one_line(err)}") from None
+    check_interpolations(data, str(path), allow_references=False)  # "\${...}" resolving to "${...}"
     return data
 
 
@@ -134,22 +278,30 @@ def load_config(
         preset = read_preset(preset)
     preset = dict(preset or {})
     preset.pop("trainer", None)
+    check_interpolations(preset, "preset", allow_references=False)
+    dots = []
     for item in overrides:
         if "=" not in item or item.startswith("="):
             raise ConfigError(f"override {item!r} is not of the form key=value")
+        try:
+            dot = OmegaConf.from_dotlist([item])
+        except Exception as err:  # yaml.YAMLError of the value, a bad key
+            raise ConfigError(f"override {item!r}: not a valid value: {_one_line(err)}") from None
+        check_interpolations(OmegaConf.to_container(dot, resolve=False), f"override {item!r}")
+        dots.append(dot)
     try:
-        merged = OmegaConf.merge(
-            OmegaConf.structured(cls), preset, OmegaConf.from_dotlist(list(overrides))
-        )
-        return OmegaConf.to_object(merged)
+        merged = OmegaConf.merge(OmegaConf.structured(cls), preset, *dots)
+        config = OmegaConf.to_object(merged)
     except OmegaConfBaseException as err:
         key = getattr(err, "full_key", None)
         first = str(err).splitlines()[0]
         raise ConfigError(f"{key}: {first}" if key else first) from None
     except ConfigError:
         raise
-    except (TypeError, ValueError) as err:
-        raise ConfigError(str(err)) from None
+    except (TypeError, ValueError, OverflowError) as err:
+        raise ConfigError(_one_line(err)) from None
+    check_finite(config)
+    return config
 
 
 def config_to_dict(config: Any) -> dict[str, Any]:

@@ -10,6 +10,14 @@ A training run owns one directory ``runs/<name>-<YYYYmmdd-HHMMSS>/``::
 
 Every file is written atomically: to a temporary name in the same directory, flushed, then
 ``os.replace``d over the target, so a crash mid-write never destroys what was already on disk.
+A temporary is named ``.<name>.<random>.tmp`` (hidden, and no reader globs ``*.tmp``); one left
+by a killed process is removed when the run directory is next opened (:meth:`RunDir.open`).
+New files get the mode ordinary ``open`` would give them (0644 under the usual umask 022), like
+``metrics.csv``.
+
+Resume: a trainer that finds a checkpoint truncates ``metrics.csv`` to the checkpoint's step
+(:meth:`MetricsWriter.truncate`); one that finds none starts it afresh (:meth:`MetricsWriter.reset`),
+so rows a killed run wrote after its last checkpoint are never duplicated.
 """
 
 from __future__ import annotations
@@ -35,12 +43,24 @@ __all__ = [
 ]
 
 
+def _file_mode() -> int:
+    old = os.umask(0o022)  # read the umask (and put it back)
+    os.umask(old)
+    return 0o666 & ~old
+
+
+_MODE = _file_mode()
+TMP_SUFFIX = ".tmp"
+"""suffix of the temporaries of :func:`atomic_write_bytes` (their names also start with a dot)"""
+
+
 def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically (temp file in the same folder, fsync, rename)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=TMP_SUFFIX, dir=path.parent)
     try:
+        os.fchmod(fd, _MODE)  # mkstemp makes 0600; the file gets the mode open() would give it
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
@@ -118,6 +138,12 @@ class MetricsWriter:
         writer.writerows(rows)
         atomic_write_text(self.path, buf.getvalue())
 
+    def reset(self) -> None:
+        """Remove every row and the header (a resumed run with no checkpoint starts afresh)."""
+        if self.path.is_file():
+            self.path.unlink()
+        self._fields = None
+
     def read(self) -> list[dict[str, str]]:
         """All rows written so far, as dicts of strings."""
         if not self.path.is_file():
@@ -149,7 +175,20 @@ class RunDir:
         path = Path(path)
         if not (path / "config.yaml").is_file():
             raise FileNotFoundError(f"{path} is not a run directory (no config.yaml)")
-        return cls(path)
+        run = cls(path)
+        run.remove_temporaries()
+        return run
+
+    def remove_temporaries(self) -> list[Path]:
+        """Delete the ``.<name>.<random>.tmp`` files a killed writer left (returns them)."""
+        gone = []
+        for d in (self.path, self.path / "checkpoints", self.path / "policy", self.path / "plots"):
+            if d.is_dir():
+                for p in d.glob(f".*{TMP_SUFFIX}"):
+                    if p.is_file():
+                        p.unlink()
+                        gone.append(p)
+        return gone
 
     @property
     def config_path(self) -> Path:

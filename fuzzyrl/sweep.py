@@ -54,7 +54,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from .config import ConfigError, config_to_yaml, load_config, read_preset
+from .config import ConfigError, config_to_yaml, load_config, read_preset, resolve_paths
 
 __all__ = ["plan", "run_sweep", "run_trial", "merge", "parse_grid", "KILL_ENV"]
 
@@ -71,12 +71,11 @@ def _fail(msg: str) -> SystemExit:
 def _trainer(name: str):
     import importlib
 
-    try:
-        module = importlib.import_module(f"fuzzyrl.trainers.{name}")
-    except ModuleNotFoundError as err:
-        if err.name == f"fuzzyrl.trainers.{name}":
-            raise _fail(f"unknown trainer {name!r}") from None
-        raise
+    from .cli import TRAINERS
+
+    if not isinstance(name, str) or name not in TRAINERS:  # never import an arbitrary name
+        raise _fail(f"trainer: {name!r} is not one of {', '.join(TRAINERS)}")
+    module = importlib.import_module(f"fuzzyrl.trainers.{name}")
     if not hasattr(module, "sweep_slice"):
         raise _fail(f"trainer {name!r} does not support sweeps (no sweep_slice)")
     return module
@@ -149,6 +148,7 @@ def plan(config: str, items: list[str], seeds: int | None = None, per_trial: int
     if not trainer:
         raise _fail(f"{path} has no 'trainer:' key")
     module = _trainer(trainer)
+    preset = resolve_paths(preset, getattr(module, "PATH_KEYS", ()), Path(path).parent)  # maps beside the preset
     cls = module.Config
     if seeds is not None and seeds < 1:
         raise _fail(f"--seeds: {seeds} is not >= 1")
@@ -176,6 +176,8 @@ def plan(config: str, items: list[str], seeds: int | None = None, per_trial: int
         overrides = fixed + [f"{k}={_value(v)}" for k, v in values.items()]
         try:
             cfg = load_config(cls, preset, overrides)
+            if hasattr(module, "validate"):  # maps, sizes: checked before the sweep directory is made
+                module.validate(cfg)
         except ConfigError as err:
             raise _fail(f"{path.name}: {err}") from None
         n, cell = module.sweep_population(cfg), getattr(cfg, module.SWEEP_SEEDS)

@@ -56,7 +56,7 @@ from fuzzyrl.algorithms.approach_ball import (
     vote_command,
 )
 from fuzzyrl.algorithms.approach_ball.gradient import GradientParams, rollout, start_poses
-from fuzzyrl.config import ConfigError, check_choice, check_range
+from fuzzyrl.config import ConfigError, check_choice, check_list, check_memory, check_range
 from fuzzyrl.ga import (
     RealGAState,
     ga_offspring,
@@ -73,6 +73,12 @@ PAPER = {
     "fig7": "after GA tuning, better final positions from the same starts",
     "fsm": "LB -> AB -> LG -> AG -> KB scores from 'attacker near own goal, ball at the other side'",
 }
+
+
+EXTEND_KEYS = ("ga.generations",)
+"""budget keys ``fuzzyrl train --resume RUN --extend`` may raise"""
+ROBOT_BYTES = 16 << 10
+"""memory estimate per simulated robot [bytes] (soccer state, controller, records; measured 12 kB)"""
 
 
 @dataclass
@@ -128,6 +134,10 @@ class Config:
         if len(self.fuzzy_q.stage_episodes) != len(self.rings):
             raise ConfigError(f"fuzzy_q.stage_episodes: needs one count per ring ({len(self.rings)}), "
                               f"got {len(self.fuzzy_q.stage_episodes)}")
+        check_list("ball", self.ball, -100.0, 100.0, length=2)
+        check_list("rings", self.rings, 0.0, 100.0, low_open=True)
+        check_list("headings", self.headings, -6.3, 6.3, min_length=1)
+        check_range("threads", self.threads, 1, 1024)
         check_range("directions", self.directions, 1, 360)
         check_range("start_jitter", self.start_jitter, 0.0, 0.5)
         check_range("fsm_fields", self.fsm_fields, 0, 10**7)
@@ -466,8 +476,36 @@ def fsm_compare(config: Config, flc, consequents) -> dict:
 
 
 # ------------------------------------------------------------------------------ train
+def validate(config: Config) -> None:
+    """The robots of the GA (``ga.runs x ga.population x ga.trials``), of the evaluations and of
+    the FSM comparison fit :data:`fuzzyrl.config.MEMORY_BUDGET_BYTES`."""
+    ga = config.ga
+    cells = len(config.rings) * config.directions * len(config.headings)
+    check_memory("ga.population", ga.population, ga.runs * ga.trials * ROBOT_BYTES, what="individuals")
+    check_memory("ga.runs", ga.runs, max(ga.population * ga.trials, cells) * ROBOT_BYTES, what="runs")
+    check_memory("fsm_fields", config.fsm_fields, 2 * ROBOT_BYTES, what="fields")
+    check_memory("ga.generations", ga.generations, ga.runs * 3 * 8 * 2, fixed_bytes=ga.runs * ga.population
+                 * ga.trials * ROBOT_BYTES, what="generations")
+
+
+def _resume_metrics(run: RunDir) -> None:
+    """``metrics.csv`` cut to what the checkpoints hold: structure-learning rows if its
+    checkpoint is there, then each GA's rows up to its checkpoint's generation (nothing at all
+    without a structure checkpoint), so a resumed run writes no row twice."""
+    m = run.metrics()
+    if not run.checkpoint_path("structure").is_file():
+        m.reset()
+        return
+    last = {}
+    for tag in ("main", "other"):
+        ck = run.checkpoint_path(f"ga_{tag}")
+        last[f"ga_{tag}"] = int(load_checkpoint(ck)["generation"]) if ck.is_file() else -1
+    m.truncate(lambda row: row["phase"] == "fuzzy_q" or int(row["generation"]) <= last.get(row["phase"], -1))
+
+
 def train(config: Config, run: RunDir) -> dict:
     torch.manual_seed(config.seed)
+    _resume_metrics(run)
     metrics = run.metrics()
     t0 = time.time()
     G = config.ga.runs

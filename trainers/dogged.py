@@ -12,6 +12,11 @@ the most confident (:mod:`fuzzyrl.algorithms.dogged`); the platform executes it;
 learns the demonstrated steps; the presence schedule (or a key, ``presence.mode=keys``) decides
 whether the teacher is there next step. Every step's controller and request are counted.
 
+Resume: a session has no checkpoint before its end (the SOGPs, the worlds and the presence
+schedules are checkpointed once, after the session), so ``fuzzyrl train --resume RUN`` of a
+killed run starts the session again from step 0 with ``metrics.csv`` cleared; the run is
+deterministic, so it ends as an uninterrupted one.
+
 Results (``results.md``): evaluation success of learner and teacher, demonstrations and
 teaching time per session (P3 fig 6), roughness of the executed outputs (mean squared second
 difference per step, learner vs teacher on the same starts), and for the trap the success after
@@ -37,7 +42,7 @@ from fuzzyrl.algorithms.dogged import (
     arbitrate,
     confidences,
 )
-from fuzzyrl.config import ConfigError, check_range
+from fuzzyrl.config import ConfigError, check_memory, check_range
 from fuzzyrl.envs.legged.p3_tasks import P3Task, P3TaskConfig
 from fuzzyrl.envs.legged.p3_world import P3World, P3WorldConfig
 from fuzzyrl.runs import RunDir, atomic_write_text, save_checkpoint
@@ -87,11 +92,24 @@ class Config:
         check_range("session_steps", self.session_steps, 1, 10**8)
         check_range("eval_episodes", self.eval_episodes, 1, 10000)
         check_range("log_every", self.log_every, 1)
+        check_range("seed", self.seed, 0, 2**31 - 1)
+        check_range("threads", self.threads, 1, 1024)
         if self.eval_after_demos:
             if self.task.name != "trap":
                 raise ConfigError(f"eval_after_demos: only for task.name='trap', got task.name={self.task.name!r}")
             if sorted(set(self.eval_after_demos)) != list(self.eval_after_demos) or self.eval_after_demos[0] < 1:
                 raise ConfigError(f"eval_after_demos: needs increasing counts >= 1, got {self.eval_after_demos}")
+
+
+RUN_BYTES = 8 << 20
+"""memory estimate per run [bytes]: its SOGP, world and records (measured 6.5 MB at the defaults)"""
+
+
+def validate(config: Config) -> None:
+    """The runs and the session's records fit :data:`fuzzyrl.config.MEMORY_BUDGET_BYTES`."""
+    check_memory("runs", config.runs, RUN_BYTES, fixed_bytes=config.session_steps * 16, what="runs")
+    check_memory("session_steps", config.session_steps, 16 + 8 * min(config.runs, 8), fixed_bytes=config.runs * RUN_BYTES,
+                 what="steps")
 
 
 # ---------------------------------------------------------------------------------- world
@@ -135,6 +153,7 @@ def train(config: Config, run: RunDir) -> dict:
     teach_curve = []  # (minutes, teacher seconds per run [P])
     strip = torch.zeros(config.session_steps, min(P, 8), dtype=torch.int8)  # who controlled, runs 0..7
     strip_req = torch.zeros(config.session_steps, min(P, 8), dtype=torch.bool)
+    run.metrics().reset()  # no mid-session checkpoint: a resumed run starts the session again
     metrics = run.metrics()
     dt = config.world.dt
     t0 = time.time()
@@ -206,6 +225,7 @@ def train_trap_curve(config: Config, run: RunDir, task, dl: DoggedLearning) -> d
     P, T = config.runs, config.task.max_steps
     present = torch.ones(P, dtype=torch.bool)
     curve, k = [], 0
+    run.metrics().reset()  # no checkpoint before the end: a resumed run starts again
     metrics = run.metrics()
     t0 = time.time()
     for target in config.eval_after_demos:

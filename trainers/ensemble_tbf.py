@@ -31,8 +31,17 @@ from fuzzyrl.algorithms.tbf_ensemble.ensemble import (
     TbfEnsembleParams,
     scale_inputs,
 )
-from fuzzyrl.config import ConfigError, check_choice, check_range
+from fuzzyrl.config import ConfigError, check_choice, check_list, check_memory, check_range
 from fuzzyrl.runs import RunDir, atomic_write_text, load_checkpoint, save_checkpoint
+
+from .checks import check_wheeled_map, check_wheeled_maps
+
+PATH_KEYS = ("map", "eval_maps")
+"""keys holding map names or files (a relative file is found beside the preset)"""
+EXTEND_KEYS = ("max_minutes",)
+"""budget keys ``fuzzyrl train --resume RUN --extend`` may raise"""
+LASER_INPUTS = 193
+"""input width of the Pioneer preset's laser (for the memory estimate)"""
 
 PATH_STEPS = 256  # forward poses the driver keeps for backing up
 PAPER = {"eq18": (14.55, 8.8), "eq19": (6.61, 4.45)}  # P4: learning time, minutes (mean, sd), n = 30
@@ -107,13 +116,44 @@ class Config:
                              f" exceeds the {PATH_STEPS} recorded path steps")
         check_range("learned_minutes", self.learned_minutes, 0.0, low_open=True)
         check_range("max_minutes", self.max_minutes, 0.0, low_open=True)
-        for name in ("band", "start_jitter", "sector_deg"):
-            if len(getattr(self, name)) != 2:
-                raise ConfigError(f"{name}: expected two values, got {getattr(self, name)}")
+        check_list("band", self.band, 0.0, 100.0, length=2)
+        check_list("start_jitter", self.start_jitter, 0.0, 10.0, length=2)
+        check_list("sector_deg", self.sector_deg, -180.0, 180.0, length=2)
+        if not self.band[0] < self.band[1]:
+            raise ConfigError(f"band: {self.band} needs near < far")
+        if not self.sector_deg[0] <= self.sector_deg[1]:
+            raise ConfigError(f"sector_deg: {self.sector_deg} needs from <= to")
+        check_range("seed", self.seed, 0, 2**31 - 1)
+        check_range("threads", self.threads, 1, 1024)
         check_range("log_every", self.log_every, 1)
         check_range("checkpoint_every", self.checkpoint_every, 1)
         check_range("trajectory_runs", self.trajectory_runs, 0)
         check_range("eval_minutes", self.eval_minutes, 0.0, low_open=True)
+
+
+def run_bytes(config: Config) -> float:
+    """Memory estimate of one run [bytes]: its ensemble (ART weights ``L x K x 2I`` float32
+    dominate: 30 MB at the defaults), counted twice for the temporaries of a step."""
+    e = config.ensemble
+    return 2.0 * e.learners * (e.capacity * (8 * LASER_INPUTS + 12 * e.intervals + 8) + 17 * e.episode_steps)
+
+
+def validate(config: Config) -> None:
+    """Everything the run will need, checked before it starts: the maps load, and the runs and
+    the recorded paths fit :data:`fuzzyrl.config.MEMORY_BUDGET_BYTES`."""
+    steps = config.max_minutes * 60 / 0.3  # the Pioneer preset's control period
+    K = min(config.trajectory_runs, config.runs)
+    check_memory("runs", config.runs, run_bytes(config), fixed_bytes=steps * K * 13, what="runs")
+    check_memory("max_minutes", config.max_minutes, 60 / 0.3 * K * 13, fixed_bytes=config.runs * run_bytes(config),
+                 what="minutes")
+    check_memory("eval_minutes", config.eval_minutes, 60 / 0.3 * config.runs * 16,
+                 fixed_bytes=config.runs * run_bytes(config), what="minutes")
+    check_wheeled_map("map", config.map)
+    check_wheeled_maps("eval_maps", config.eval_maps)
+
+
+check_map = check_wheeled_map
+"""the check of ``fuzzyrl eval RUN --map NAME``"""
 
 
 # ---------------------------------------------------------------------------------- world
@@ -234,7 +274,10 @@ def train(config: Config, run: RunDir) -> dict:
         start, curves = state["step"], state["curves"]
         n = min(steps, state["trajectory"].shape[0])  # the budget may have been raised since
         traj[:n], traj_mistake[:n] = state["trajectory"][:n], state["trajectory_mistake"][:n]
+        run.metrics().truncate(lambda row: int(row["step"]) <= start)  # rows a killed run wrote after it
         print(f"resumed from step {start}")
+    else:  # a fresh start (also after a kill before the first checkpoint)
+        run.metrics().reset()
     metrics = run.metrics()
     track = sim.model.robot.wheel_track
     bar = tqdm(range(start, steps), desc="P4 learning", unit="step", initial=start, total=steps, mininterval=2.0)

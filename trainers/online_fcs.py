@@ -27,8 +27,19 @@ from fuzzyrl.algorithms.online_fcs import (
     p1_hflc,
 )
 from fuzzyrl.algorithms.online_fcs.hflc import set_learned_consequents_
-from fuzzyrl.config import ConfigError, check_choice, check_range
+from fuzzyrl.config import ConfigError, check_choice, check_list, check_memory, check_range
 from fuzzyrl.runs import RunDir, atomic_write_text, load_checkpoint, save_checkpoint
+
+from .checks import check_wheeled_map, check_wheeled_maps
+
+PATH_KEYS = ("maps", "eval_maps")
+"""keys holding map names or files (a relative file is found beside the preset)"""
+EXTEND_KEYS = ("steps",)
+"""budget keys ``fuzzyrl train --resume RUN --extend`` may raise"""
+LEARNER_BYTES = 1 << 20
+"""memory estimate per learner [bytes] (rule bases, STM, LTM, simulator; measured about 0.5 MB)"""
+ROBOT_BYTES = 64 << 10
+"""memory estimate per evaluation robot [bytes] (simulator state, controller)"""
 
 
 @dataclass
@@ -112,19 +123,20 @@ class Config:
 
     def __post_init__(self):
         check_range("seeds", self.seeds, 1)
+        check_range("seed", self.seed, 0, 2**31 - 1)
         check_range("steps", self.steps, 1)
         check_choice("stop", self.stop, ["escape", "first_solve"])
         check_choice("initial", self.initial, ["forward", "left", "right"])
         check_range("max_generations", self.max_generations, 0)
-        if len(self.start_jitter) != 2:
-            raise ConfigError(f"start_jitter: expected [metres, radians], got {self.start_jitter}")
+        check_list("start_jitter", self.start_jitter, 0.0, 10.0, length=2)
         if not self.maps:
-            raise ConfigError("maps: give at least one map")
+            raise ConfigError("maps: [] is empty; give at least one map (a built-in name or a map file)")
         check_range("eval_starts", self.eval_starts, 1)
         check_range("eval_steps", self.eval_steps, 1)
         check_range("trajectory_learners", self.trajectory_learners, 0)
         check_range("log_every", self.log_every, 1)
         check_range("checkpoint_every", self.checkpoint_every, 1)
+        check_range("threads", self.threads, 1, 1024)
         total = len(self.grid()) * self.seeds
         check_range("first_learner", self.first_learner, 0, total - 1)
         check_range("learners", self.learners, 0, total - self.first_learner)
@@ -141,6 +153,25 @@ class Config:
     def grid(self) -> list[tuple[float, float, float]]:
         """(pm, pc, length_factor) of every sweep cell."""
         return list(itertools.product(*self.axes().values()))
+
+
+def validate(config: Config) -> None:
+    """Everything the run will need, checked before it starts (``fuzzyrl train`` calls this
+    before it makes the run directory): training and evaluation maps load, and the learners,
+    the recorded paths and the evaluation robots fit :data:`fuzzyrl.config.MEMORY_BUDGET_BYTES`."""
+    P = len(config.members())
+    K = min(config.trajectory_learners, P)
+    check_memory("seeds", P, LEARNER_BYTES, fixed_bytes=config.steps / 10 * K * 12, what="learners")
+    check_memory("steps", config.steps, K * 1.2, fixed_bytes=P * LEARNER_BYTES, what="steps")
+    maps = len(config.maps)  # an evaluation runs P x eval_starts robots on each training map at once
+    check_memory("eval_starts", config.eval_starts, P * maps * (ROBOT_BYTES + config.eval_steps / 5 * 8),
+                 what="evaluation starts per learner")
+    check_wheeled_maps("maps", config.maps, min_count=1)
+    check_wheeled_maps("eval_maps", config.eval_maps)
+
+
+check_map = check_wheeled_map
+"""the check of ``fuzzyrl eval RUN --map NAME``"""
 
 
 # ---------------------------------------------------------------------------------- world
@@ -225,12 +256,14 @@ def train(config: Config, run: RunDir) -> dict:
         start_step, traj = state["step"], list(state["trajectory"].unbind(0)) if state["trajectory"].numel() else []
         run.metrics().truncate(lambda row: int(row["step"]) <= start_step)  # rows after the checkpoint
         print(f"resumed from step {start_step}")
+    else:  # a fresh start (also after a kill before the first checkpoint): no rows from before
+        run.metrics().reset()
     metrics = run.metrics()
     K = min(config.trajectory_learners, P)
     first_solve = config.stop == "first_solve"
     bar = tqdm(range(start_step, config.steps), desc="P1 learning", unit="step", initial=start_step, total=config.steps,
                mininterval=2.0)
-    t = start_step
+    t = start_step - 1  # (a run resumed at its end writes the same last step again)
     for t in bar:
         learning_step(sim, learner, config.beacon)
         if t % 10 == 0:
@@ -292,6 +325,8 @@ def _stats(values: list[float]) -> dict:
 
 
 def summarize(config: Config, learner: OnlineFCS, steps: int) -> dict:
+    """``results.json``: totals, per-cell and per-learner numbers. A learner's ``escape_minutes``
+    is the simulated time of its escape, or ``None`` (JSON null) if it never escaped."""
     changed = learner.rules_changed()
     escaped = learner.escape_step >= 0
     ok = escaped if config.stop == "escape" else learner.solved > 0
@@ -308,7 +343,8 @@ def summarize(config: Config, learner: OnlineFCS, steps: int) -> dict:
         cells.append(dict(pm=pm, pc=pc, length_factor=lf, solved=len(g), of=len(mine), generations=_stats(g)))
     learners = [dict(learner=ids[i], success=bool(ok[i]), escaped=bool(escaped[i]), generations=gens[i],
                      ltm_hits=int(learner.ltm_hits[i]), ltm_trials=int(learner.ltm_trials[i]),
-                     situations=int(learner.situations[i]), escape_minutes=float(learner.escape_step[i]) * 0.1 / 60,
+                     situations=int(learner.situations[i]),
+                     escape_minutes=float(learner.escape_step[i]) * 0.1 / 60 if bool(escaped[i]) else None,
                      **{f"rules_{n}": int(changed[n][i]) for n in changed})
                 for i in range(learner.P)]
     good = [x for x in learners if x["success"]]

@@ -40,8 +40,18 @@ from dataclasses import dataclass, field
 import torch
 from tqdm import tqdm
 
-from fuzzyrl.config import ConfigError, check_choice, check_range
+from fuzzyrl.config import ConfigError, check_choice, check_list, check_memory, check_range
 from fuzzyrl.runs import RunDir, atomic_write_text, load_checkpoint, save_checkpoint
+
+from .checks import check_wheeled_map
+
+PATH_KEYS = ("map",)
+"""keys holding map names or files (a relative file is found beside the preset)"""
+EXTEND_KEYS = ("iterations",)
+"""budget keys ``fuzzyrl train --resume RUN --extend`` may raise"""
+FRAME_BYTES = 4 << 10
+"""memory estimate per collected frame [bytes] (observation, next, action, log-prob, advantage in
+TensorDicts, the replay buffer's copy)"""
 
 
 @dataclass
@@ -106,8 +116,7 @@ class Config:
             raise ConfigError("actor: 'p1_hflc' drives the wheeled robot; use 'fuzzy' or 'mlp' with env 'soccer'")
         check_range("num_envs", self.num_envs, 1)
         check_range("episode_steps", self.episode_steps, 2)
-        if len(self.start_jitter) != 2 or min(self.start_jitter) < 0:
-            raise ConfigError(f"start_jitter: expected [metres >= 0, radians >= 0], got {self.start_jitter}")
+        check_list("start_jitter", self.start_jitter, 0.0, 10.0, length=2)
         check_range("iterations", self.iterations, 1)
         check_range("epochs", self.epochs, 1)
         check_range("minibatch", self.minibatch, 1)
@@ -122,10 +131,38 @@ class Config:
         check_range("hidden", self.hidden, 1)
         check_range("eval_envs", self.eval_envs, 1)
         check_range("checkpoint_every", self.checkpoint_every, 1)
+        check_range("seed", self.seed, 0, 2**31 - 1)
+        check_range("threads", self.threads, 1, 1024)
 
     @property
     def frames_per_batch(self) -> int:
         return self.num_envs * self.episode_steps
+
+
+def validate(config: Config) -> None:
+    """Everything the run will need, checked before it starts: the map loads (wheeled), and a
+    batch of frames and the evaluation fit :data:`fuzzyrl.config.MEMORY_BUDGET_BYTES`."""
+    check_memory("num_envs", config.num_envs, config.episode_steps * FRAME_BYTES, what="envs")
+    check_memory("episode_steps", config.episode_steps, config.num_envs * FRAME_BYTES, what="steps")
+    check_memory("eval_envs", config.eval_envs, config.episode_steps * FRAME_BYTES, what="envs")
+    check_memory("hidden", config.hidden, 4 * config.hidden * 2 * 4, what="units")
+    if config.env == "wheeled":
+        check_wheeled_map("map", config.map)
+
+
+check_map = check_wheeled_map
+"""the check of ``fuzzyrl eval RUN --map NAME``"""
+
+
+def _truncate_logs(run: RunDir, last_frame: int | None) -> None:
+    """TorchRL's CSV logs (``logs/ppo/scalars/*.csv``, ``step,value`` lines appended) cut to the
+    rows of frames <= ``last_frame`` (None: all removed), so a resumed run holds no duplicates."""
+    from fuzzyrl.runs import atomic_write_text as write
+
+    for f in sorted((run.path / "logs").glob("*/scalars/*.csv")):
+        keep = [ln for ln in f.read_text().splitlines(keepends=True)
+                if last_frame is not None and ln.strip() and int(ln.split(",")[0]) <= last_frame]
+        write(f, "".join(keep))
 
 
 # ---------------------------------------------------------------------------------- env
@@ -295,7 +332,11 @@ def train(config: Config, run: RunDir) -> dict:
         optim.load_state_dict(state["optim"])
         start, elapsed = state["iteration"], state["wall_s"]
         run.metrics().truncate(lambda row: int(row["iteration"]) <= start)
+        _truncate_logs(run, start * config.frames_per_batch)
         print(f"resumed from iteration {start}")
+    else:  # a fresh start (also after a kill before the first checkpoint)
+        run.metrics().reset()
+        _truncate_logs(run, None)
     collector = Collector(env, actor, frames_per_batch=config.frames_per_batch,
                           total_frames=(config.iterations - start) * config.frames_per_batch,
                           reset_at_each_iter=True, device=config.device)

@@ -30,6 +30,7 @@ Choices where P2 is silent are marked (choice) in :class:`Config`.
 from __future__ import annotations
 
 import json
+import math
 import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -38,7 +39,7 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
-from fuzzyrl.config import ConfigError, check_range
+from fuzzyrl.config import ConfigError, check_memory, check_range
 from fuzzyrl.envs.legged.config import RewardConfig
 from fuzzyrl.runs import RunDir, atomic_write_text, load_checkpoint, save_checkpoint
 from fuzzyrl.tabular_q import QLambdaParams, TabularQ
@@ -119,6 +120,7 @@ class Config:
         for s in self.q_states:
             check_range("q_states[]", s, 0, S - 1)
         check_range("stop_after", self.stop_after, 0)
+        check_range("threads", self.threads, 1, 1024)
 
     def world(self):
         from fuzzyrl.envs.legged import p2_config
@@ -130,6 +132,25 @@ class Config:
         """What a lesson depends on: its file must come from a world with these values."""
         return {"field": "p2", "max_steps": self.max_steps, "behaviour_max_steps": self.behaviour_max_steps,
                 "rewards": asdict(self.rewards), "behaviours": list(NAMES), "plays": list(PLAYS)}
+
+
+PATH_KEYS = ("lessons",)
+"""keys holding files (a relative lesson file is found beside the preset)"""
+LEARNER_BYTES = 256 << 10
+"""memory estimate per learner [bytes]: its Q table and records, and its 5 x trials_per_play
+fields (measured about 35 kB at the defaults)"""
+
+
+def validate(config: Config) -> None:
+    """Everything the run will need, checked before it starts: the lesson file (if any) reads and
+    fits the world, and the learners fit :data:`fuzzyrl.config.MEMORY_BUDGET_BYTES`."""
+    check_memory("learners", config.learners, LEARNER_BYTES * config.trials_per_play / 6, what="learners")
+    check_memory("trials_per_play", config.trials_per_play, config.learners * LEARNER_BYTES / 6, what="trials")
+    if config.lessons:
+        try:
+            read_lessons(config.lessons, config)
+        except LessonError as err:
+            raise ConfigError(f"lessons: {err}") from None
 
 
 # ---------------------------------------------------------------------------------- env, policies
@@ -224,8 +245,10 @@ def read_lessons(path: str | Path, config: Config) -> list[dict]:
         data = json.loads(path.read_text())
     except FileNotFoundError:
         raise LessonError(f"lesson file not found: {path}") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as err:
-        raise LessonError(f"{path}: not a lesson file (invalid JSON: {err})") from None
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError, ValueError) as err:
+        raise LessonError(f"{path}: not a lesson file (invalid JSON: {' '.join(str(err).split())[:200]})") from None
+    except OSError as err:
+        raise LessonError(f"{path}: cannot read the lesson file ({err.strerror})") from None
     if not isinstance(data, dict) or data.get("format") != LESSON_FORMAT:
         raise LessonError(f"{path}: not a lesson file (no 'format': '{LESSON_FORMAT}')")
     want = config.fingerprint()
@@ -242,12 +265,13 @@ def read_lessons(path: str | Path, config: Config) -> list[dict]:
         if not isinstance(dec, list) or not dec:
             raise LessonError(f"{path}: lesson {i}: 'decisions' must be a non-empty list")
         for j, d in enumerate(dec):
-            ok = (isinstance(d, list) and len(d) == 6 and all(isinstance(x, (int, float)) and not isinstance(x, bool)
-                                                              for x in d)
-                  and 0 <= d[0] < S and 0 <= d[1] < A and 0 <= d[3] < S and d[4] in (0, 1) and d[5] >= 0)
+            ok = (isinstance(d, list) and len(d) == 6
+                  and all(isinstance(x, int) and not isinstance(x, bool) for x in (d[0], d[1], d[3], d[4], d[5]))
+                  and isinstance(d[2], (int, float)) and not isinstance(d[2], bool) and math.isfinite(d[2])
+                  and 0 <= d[0] < S and 0 <= d[1] < A and 0 <= d[3] < S and d[4] in (0, 1) and 0 <= d[5] <= 10**7)
             if not ok:
-                raise LessonError(f"{path}: lesson {i}, decision {j}: expected [s 0..15, a 0..4, reward, "
-                                  f"s_next 0..15, done 0/1, steps >= 0], got {d!r}")
+                raise LessonError(f"{path}: lesson {i}, decision {j}: expected [s 0..15, a 0..4, finite reward, "
+                                  f"s_next 0..15, done 0/1, steps 0..10^7] (integers but the reward), got {d!r}")
     return lessons
 
 
@@ -286,6 +310,8 @@ def train(config: Config, run: RunDir) -> dict:
         rec, unit = state["records"], state["unit"]
         run.metrics().truncate(lambda row: int(row["unit"]) <= unit)
         print(f"resumed after unit {unit}")
+    else:  # a fresh start (also after a kill before the first checkpoint)
+        run.metrics().reset()
     metrics = run.metrics()
     units = 3 + E
     bar = tqdm(total=units, initial=unit, desc="P2 protocol", unit="unit", mininterval=2.0)
@@ -293,8 +319,8 @@ def train(config: Config, run: RunDir) -> dict:
     def done_unit(row: dict) -> bool:
         nonlocal unit
         unit += 1
+        metrics.write({"unit": unit, **row})  # the row first: a kill before the checkpoint loses it on resume
         save_checkpoint(ck, {"unit": unit, "learner": learner.state_dict(), "records": rec})
-        metrics.write({"unit": unit, **row})
         bar.update(1)
         return config.stop_after and unit >= config.stop_after
 
