@@ -1,4 +1,5 @@
-"""TorchScript and torch.export round trips; the Warp inference kernel against the module."""
+"""TorchScript and torch.export round trips; the inference kernel (Warp and native backends)
+against the module (tests/fuzzy/test_native_kernel.py has the native backend on random controllers)."""
 
 import pytest
 import torch
@@ -41,13 +42,27 @@ def test_hflc_population_exports(tmp_path):
     assert torch.allclose(load_exported(tmp_path / "h.pt2").module()(y), h(y), atol=1e-7)
 
 
-@pytest.mark.parametrize("variant", VARIANTS + ["ts0_min"])
-def test_kernel_matches_module(variant):
+def _backend(name):
+    """Skip the native backend where it did not build (no C compiler)."""
     pytest.importorskip("warp")
+    from fuzzyrl.fuzzy import native
+
+    if name == "native" and not native.native_available():
+        pytest.skip(f"native kernel unavailable: {native.native_error()}")
+    return name
+
+
+BACKENDS = ["warp", "native"]
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("variant", VARIANTS + ["ts0_min"])
+def test_kernel_matches_module(variant, backend):
     from fuzzyrl.fuzzy.kernel import ControllerKernel
 
     flc = reference_controller(variant)
-    kernel = ControllerKernel(flc)
+    kernel = ControllerKernel(flc, backend=_backend(backend))
+    assert kernel.backend == backend
     _, x = reference_points(torch.float32)
     assert torch.allclose(kernel(x), flc(x), atol=2e-6)
     # the small-batch recorded-launch path, twice (buffers reused) and with a new input
@@ -57,12 +72,12 @@ def test_kernel_matches_module(variant):
     assert not bool(fired[0]) and out.item() == 0.0
 
 
-def test_kernel_step_reuses_its_buffer():
-    pytest.importorskip("warp")
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_kernel_step_reuses_its_buffer(backend):
     from fuzzyrl.fuzzy.kernel import ControllerKernel
 
     flc = reference_controller("mamdani_centroid")
-    kernel = ControllerKernel(flc)
+    kernel = ControllerKernel(flc, backend=_backend(backend))
     _, x = reference_points(torch.float32)
     first = kernel.step(x[:1])
     kept = first.clone()
@@ -72,14 +87,14 @@ def test_kernel_step_reuses_its_buffer():
     assert torch.allclose(kernel.step(x), flc(x), atol=2e-6)  # large batches: a fresh launch
 
 
-def test_kernel_population_and_refresh():
-    pytest.importorskip("warp")
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_kernel_population_and_refresh(backend):
     from fuzzyrl.fuzzy.kernel import ControllerKernel
 
     pop = reference_controller("singleton_coa", batch_shape=(6,))
     with torch.no_grad():
         pop.consequents.copy_(torch.randint(0, 5, pop.consequents.shape))
-    kernel = ControllerKernel(pop)
+    kernel = ControllerKernel(pop, backend=_backend(backend))
     x = torch.rand(6, 100, 2)
     assert torch.allclose(kernel(x), pop(x), atol=2e-6)
     with torch.no_grad():
