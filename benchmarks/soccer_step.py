@@ -84,9 +84,20 @@ def bench_size(N: int, args, device: torch.device) -> dict:
         return cmds[counter["k"] % 16]
 
     if "warp" in impls:
+        from fuzzyrl.envs.legged.sim import CUDA_KERNEL_ENV
+
         snap = sim.snapshot()
-        row["warp"] = _timeit(lambda: sim.step(next_cmd()), device, args.budget, args.repeats)
-        sim.restore(snap)
+        variants = [None]
+        if device.type == "cuda" and args.cuda_kernels:
+            variants = [v.strip() for v in args.cuda_kernels.split(",") if v.strip()]
+        for v in variants:  # each CUDA build from the same state; the last is reported as "warp"
+            if v is not None:
+                os.environ[CUDA_KERNEL_ENV] = v
+                sim._rebuild()  # re-record the launches with that build
+            row["warp"] = _timeit(lambda: sim.step(next_cmd()), device, args.budget, args.repeats)
+            if v is not None:
+                row[f"warp[{v}]"] = row["warp"]
+            sim.restore(snap)
     if "torch" in impls:
         ref = TorchSoccer.from_sim(sim)
         row["torch"] = _timeit(lambda: ref.step(next_cmd()), device, args.budget, args.repeats)
@@ -111,8 +122,8 @@ def bench_size(N: int, args, device: torch.device) -> dict:
         env.rollout(2, break_when_any_done=False)
         t = _timeit(lambda: env.rollout(T, break_when_any_done=False), device, args.budget, args.repeats, min_steps=1, max_steps=20)
         row["rollout"] = {"steps": t["steps"] * T, "wall_s": t["wall_s"] / T, "cpu_s": t["cpu_s"] / T, "T": T}
-    for k in ("warp", "torch", "numpy", "envstep", "rollout"):
-        if k in row:
+    for k in list(row):
+        if k != "N" and isinstance(row[k], dict) and "wall_s" in row[k]:
             row[k]["rate_wall"] = N / row[k]["wall_s"]
             row[k]["rate_cpu"] = N / row[k]["cpu_s"]
     return row
@@ -131,6 +142,8 @@ def main() -> None:
     p.add_argument("--rollout-steps", type=int, default=100, help="rollout length T (TorchRL stacks it)")
     p.add_argument("--rollout-max-bytes", type=float, default=4e9, help="shorten T so the trajectory fits this")
     p.add_argument("--no-noise", action="store_true", help="noise-free world")
+    p.add_argument("--cuda-kernels", default="", help="CUDA builds of the step to time in turn, e.g. plain,unroll,fast "
+                   "(default: the default build); the last one is reported as 'warp'")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     args = p.parse_args()
     torch.set_num_threads(args.threads)

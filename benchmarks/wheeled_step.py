@@ -89,12 +89,21 @@ def _measure(n, args, peers, layout, noise, device, sync, steps_for):
     import torch
 
     from fuzzyrl.envs.wheeled import Control, WheeledSim, capture_steps, step
+    from fuzzyrl.envs.wheeled.sim import CUDA_KERNEL_ENV
+
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the peers live with the test oracles
     from oracles.wheeled_reference import NumpyWheeledEnv, torch_step
 
     row = {"N": n}
     sim = WheeledSim(
-        args.map, n, layout=layout, noise=noise, cull=not args.no_cull, seed=0, device=device
+        args.map,
+        n,
+        preset=args.preset,
+        layout=layout,
+        noise=noise,
+        cull=not args.no_cull,
+        seed=0,
+        device=device,
     )
     W = int(sim.model.map_wall_count[0])
     R = sim.model.num_rays
@@ -104,27 +113,38 @@ def _measure(n, args, peers, layout, noise, device, sync, steps_for):
     )  # mostly forward, some turning
     ctrl = Control(wheels.clone().contiguous())
     if "warp" in peers:
-        probe = _best(lambda: step(sim.model, sim.state, ctrl), 1, sync)[0]
-        k = steps_for(n, probe)
-        if device.type == "cuda":
-            k = max(args.graph_steps, k // args.graph_steps * args.graph_steps)
-            run = capture_steps(sim.model, sim.state, ctrl, steps=args.graph_steps)
-            reps = k // args.graph_steps
+        variants = [None]
+        if device.type == "cuda" and args.cuda_kernels:
+            variants = [v.strip() for v in args.cuda_kernels.split(",") if v.strip()]
+        start = sim.snapshot()
+        for v in variants:  # each CUDA build from the same state, last one reported as "warp"
+            if v is not None:
+                os.environ[CUDA_KERNEL_ENV] = v
+            sim.restore(start)
+            probe = _best(lambda: step(sim.model, sim.state, ctrl), 1, sync)[0]
+            k = steps_for(n, probe)
+            if device.type == "cuda":
+                k = max(args.graph_steps, k // args.graph_steps * args.graph_steps)
+                run = capture_steps(sim.model, sim.state, ctrl, steps=args.graph_steps)
+                reps = k // args.graph_steps
 
-            def fn():
-                for _ in range(reps):
-                    run()
-        else:
+                def fn(run=run, reps=reps):
+                    for _ in range(reps):
+                        run()
+            else:
 
-            def fn():
-                for _ in range(k):
-                    step(sim.model, sim.state, ctrl)
+                def fn(k=k):
+                    for _ in range(k):
+                        step(sim.model, sim.state, ctrl)
 
-        t, c = _best(fn, args.repeats, sync)
-        row["warp"] = n * k / t
-        if device.type == "cpu":
-            row["warp_cpu_s"] = n * k / c
-    if "torch" in peers and n * R * W <= args.torch_max_elements:
+            t, c = _best(fn, args.repeats, sync)
+            row["warp"] = n * k / t
+            if v is not None:
+                row[f"warp[{v}]"] = row["warp"]
+            if device.type == "cpu":
+                row["warp_cpu_s"] = n * k / c
+    disc = sim.model.robot.footprint == "disc"  # the torch peer models the disc only
+    if "torch" in peers and disc and n * R * W <= args.torch_max_elements:
         pose = sim.state.pose.clone()
         tg = torch.Generator(device=device).manual_seed(0)
 
@@ -161,6 +181,7 @@ def _measure(n, args, peers, layout, noise, device, sync, steps_for):
             env = WheeledEnv(
                 args.map,
                 num_envs=n,
+                preset=args.preset,
                 layout=layout,
                 noise=noise,
                 cull=not args.no_cull,
@@ -191,7 +212,20 @@ def main(argv=None) -> dict:
         "--sizes", default="1,16,256,4096,65536", help="robot counts N, comma separated"
     )
     ap.add_argument("--device", default="cpu", help="cpu or cuda[:k] (default cpu)")
-    ap.add_argument("--map", default="p1_complex", help="map name or file (default p1_complex)")
+    ap.add_argument(
+        "--map", default=None, help="map name or file (default p1_complex; p4_room for --preset p4)"
+    )
+    ap.add_argument(
+        "--preset",
+        default="p1",
+        help="robot and sensors: p1 (7 sonar cones + beacon) or p4 (177-beam laser + 16 sonars)",
+    )
+    ap.add_argument(
+        "--cuda-kernels",
+        default="",
+        help="CUDA builds of the step to time in turn, e.g. plain,unroll,fast (default: the "
+        "default build); the last one is reported as 'warp'",
+    )
     ap.add_argument("--rays-per-cone", type=int, default=3, help="rays per sonar cone (default 3)")
     ap.add_argument(
         "--peers",
@@ -230,7 +264,9 @@ def main(argv=None) -> dict:
         raise SystemExit("wheeled_step: --device cuda but torch sees no CUDA device")
     peers = [p.strip() for p in args.peers.split(",") if p.strip()]
     sizes = [int(s) for s in args.sizes.split(",")]
-    layout = p1_layout(rays_per_cone=args.rays_per_cone)
+    if args.map is None:
+        args.map = "p4_room" if args.preset == "p4" else "p1_complex"
+    layout = p1_layout(rays_per_cone=args.rays_per_cone) if args.preset == "p1" else None
     noise = not args.no_noise
 
     def sync():
@@ -260,6 +296,7 @@ def main(argv=None) -> dict:
         "warp": wp.__version__,
         "torch": torch.__version__,
         "map": args.map,
+        "preset": args.preset,
         "walls": W,
         "sonar_rays_per_cone": args.rays_per_cone,
         "rays_padded": R,
@@ -284,6 +321,9 @@ def _fmt(row: dict) -> str:
         if k in row:
             cpu = f" ({row[k + '_cpu_s']:.3g}/cpu-s)" if k + "_cpu_s" in row else ""
             parts.append(f"{k} {row[k]:.3g}{cpu}")
+    for k in row:
+        if k.startswith("warp["):
+            parts.append(f"{k} {row[k]:.3g}")
     for k in ("warp/torch", "warp/numpy", "torchrl/warp"):
         if k in row:
             parts.append(f"{k} {row[k]:.3g}")

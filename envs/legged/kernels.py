@@ -41,6 +41,8 @@ inline it, since struct arguments are passed by value.
 
 from __future__ import annotations
 
+import functools
+
 import warp as wp
 
 from ..noise import noise_state
@@ -62,7 +64,7 @@ from .kernels_structs import MODULE_OPTIONS, Params, SimState
 
 wp.set_module_options(MODULE_OPTIONS)
 
-__all__ = ["field_step", "step_kernel"]
+__all__ = ["field_step", "step_kernel", "cuda_step_kernel", "CUDA_VARIANTS"]
 
 
 @wp.func
@@ -201,3 +203,25 @@ def field_step(f: int, p: Params, s: SimState):
 def step_kernel(p: Params, s: SimState):
     """One primitive step of every field (one thread per field)."""
     field_step(wp.tid(), p, s)
+
+
+CUDA_VARIANTS = ("plain", "unroll", "fast")
+"""CUDA builds of the step. ``plain``: :data:`step_kernel` as on the CPU (loops not unrolled);
+``unroll``: loops of up to 16 constant trips unrolled (per-object and per-substep values kept in
+registers rather than a GPU thread's local memory); ``fast``: ``unroll`` with CUDA fast math."""
+
+
+@functools.cache
+def cuda_step_kernel(variant: str = "plain"):
+    """The step kernel built for CUDA as ``variant`` (one of :data:`CUDA_VARIANTS`)."""
+    if variant not in CUDA_VARIANTS:
+        raise ValueError(f"variant: {variant!r} is not one of {CUDA_VARIANTS}")
+    if variant == "plain":
+        return step_kernel
+    options = MODULE_OPTIONS | {"max_unroll": 16, "fast_math": variant == "fast"}
+
+    @wp.kernel(module="unique", module_options=options)
+    def step_cuda(p: Params, s: SimState):
+        field_step(wp.tid(), p, s)
+
+    return step_cuda

@@ -20,6 +20,7 @@ reset by mask; the env adapters reset it.
 from __future__ import annotations
 
 import copy
+import os
 from collections.abc import Sequence
 
 import torch
@@ -30,7 +31,11 @@ from .ids import HeadMode
 from .model import SoccerModel, SoccerState
 from .plays import Start, start_boxes
 
-__all__ = ["SoccerSim"]
+__all__ = ["SoccerSim", "CUDA_KERNEL_ENV"]
+
+CUDA_KERNEL_ENV = "FUZZYRL_SOCCER_CUDA_KERNEL"
+"""Environment variable naming the primitive step's CUDA build (one of
+:data:`~.kernels.CUDA_VARIANTS`; default ``plain``); the CPU always runs the plain kernel."""
 
 
 class SoccerSim:
@@ -121,7 +126,10 @@ class SoccerSim:
     def _rebuild(self) -> None:
         self._p = self.model.params(noisy=self._noisy, seed=self._seed, id_offset=self._id_offset)
         F, N, v = self.num_fields, self.num_robots, self._views
-        self._step_cmd = self._record(self._k.step_kernel, F, [self._p, self._s])
+        step_k = self._k.step_kernel
+        if self.device.type == "cuda":
+            step_k = self._k.cuda_step_kernel(os.environ.get(CUDA_KERNEL_ENV, "plain"))
+        self._step_cmd = self._record(step_k, F, [self._p, self._s])
         self._act_cmd = self._record(self._kb.behaviour_kernel, N, [self._p, self._bp, self._s, v["beh"]])
         self._beh_k = self.config.behaviour_max_steps
         self._beh_cmd = self._record(

@@ -62,6 +62,7 @@ from .kernels_geometry import (
     ray_hit,
     rect_rotate_phase,
     rect_translation_toi,
+    ray_hit_rcp,
     wrap_pi,
 )
 from .kernels_tables import MAX_CLUSTERS, table_normal
@@ -72,6 +73,7 @@ __all__ = [
     "SensorParams",
     "StateArrays",
     "step_kernel",
+    "VARIANTS",
     "reset_kernel",
     "STREAM_MOTION",
     "STREAM_SENSE",
@@ -172,11 +174,25 @@ DISC = 0
 RECT = 1
 
 
+VARIANTS = ("plain", "unroll", "fast")
+"""Builds of the step kernel. ``plain``: the CPU build (ray loops kept as loops over local
+arrays, which the C++ compiler vectorises; exact divisions). ``unroll`` (for CUDA): the ray loops
+unrolled, so each ray's best distance lives in a register and the ray table is read (warp-uniform
+loads) instead of copied into per-thread arrays that a GPU keeps in local memory. ``fast`` (the
+CUDA default): ``unroll`` plus one reciprocal per ray-wall test instead of two divisions
+(:func:`~.kernels_geometry.ray_hit_rcp`) and CUDA fast math (approximate division, sqrt, sin,
+cos; agreement with the CPU within the simulator's float tolerance, see
+``tests/envs/test_cuda_agreement.py``)."""
+
+
 @functools.cache
-def step_kernel(footprint: str, clusters: tuple[tuple[int, int], ...]):
+def step_kernel(
+    footprint: str, clusters: tuple[tuple[int, int], ...], variant: str = "plain"
+):
     """The fused step kernel for ``footprint`` ("disc" or "rect") and a ray table split into
     ``clusters``: up to 4 ``(start, end)`` ranges of rays, each tested only against walls that
-    touch its bounding box (see :func:`~.kernels_tables.ray_clusters`).
+    touch its bounding box (see :func:`~.kernels_tables.ray_clusters`). ``variant``: one of
+    :data:`VARIANTS` (the same physics; ``plain`` on the CPU).
 
     Launch inputs: ``maps``, ``robot``, ``sensors``, ``state`` (the structs above), ``control``
     (``[N]`` wheel speeds, m/s), ``active`` (``[N]`` bool: the robots to advance),
@@ -185,14 +201,21 @@ def step_kernel(footprint: str, clusters: tuple[tuple[int, int], ...]):
     """
     if not 1 <= len(clusters) <= MAX_CLUSTERS:
         raise ValueError(f"clusters: expected 1 to {MAX_CLUSTERS} ray ranges, got {len(clusters)}")
+    if variant not in VARIANTS:
+        raise ValueError(f"variant: {variant!r} is not one of {VARIANTS}")
     foot = {"disc": DISC, "rect": RECT}[footprint]
+    local_table = variant == "plain"  # copy the ray table into per-thread arrays
+    ray_test = ray_hit_rcp if variant == "fast" else ray_hit
+    options = {"max_unroll": 1}
+    if variant != "plain":
+        options = {"max_unroll": 256, "fast_math": variant == "fast"}
     R = clusters[-1][1]
     G = len(clusters)
     padded = list(clusters) + [(R, R)] * (MAX_CLUSTERS - G)
     (c0s, c0e), (c1s, c1e), (c2s, c2e), (c3s, c3e) = padded
     vec_r = wp.types.vector(length=R, dtype=wp.float32)
 
-    @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": 1})
+    @wp.kernel(module="unique", enable_backward=False, module_options=options)
     def step(
         maps: MapArrays,
         robot: RobotParams,
@@ -346,18 +369,22 @@ def step_kernel(footprint: str, clusters: tuple[tuple[int, int], ...]):
         # ---- 3: sensing at the new pose (in the body frame, where the ray table lives) ----
         c = wp.cos(th)
         s = wp.sin(th)
-        ox = vec_r()
-        oy = vec_r()
-        dx = vec_r()
-        dy = vec_r()
         best = vec_r()
-        for r in range(R):
-            ry = sensors.rays[r]
-            ox[r] = ry[0]
-            oy[r] = ry[1]
-            dx[r] = ry[2]
-            dy[r] = ry[3]
-            best[r] = sensors.ray_range[r]
+        if wp.static(local_table):
+            ox = vec_r()
+            oy = vec_r()
+            dx = vec_r()
+            dy = vec_r()
+            for r in range(R):
+                ry = sensors.rays[r]
+                ox[r] = ry[0]
+                oy[r] = ry[1]
+                dx[r] = ry[2]
+                dy[r] = ry[3]
+                best[r] = sensors.ray_range[r]
+        else:
+            for r in range(R):
+                best[r] = sensors.ray_range[r]
         nbits = wp.int64(0)
         for k in range(nw):
             sg = maps.walls[m, k]
@@ -386,19 +413,35 @@ def step_kernel(footprint: str, clusters: tuple[tuple[int, int], ...]):
             if wp.static(G >= 1):
                 if box_gap(lox, hix, loy, hiy, sensors.covers[0]) <= 0.0:
                     for r in range(c0s, c0e):
-                        best[r] = ray_hit(best[r], ax - ox[r], ay - oy[r], ex, ey, dx[r], dy[r])
+                        if wp.static(local_table):
+                            best[r] = ray_hit(best[r], ax - ox[r], ay - oy[r], ex, ey, dx[r], dy[r])
+                        else:
+                            ry = sensors.rays[r]
+                            best[r] = wp.static(ray_test)(best[r], ax - ry[0], ay - ry[1], ex, ey, ry[2], ry[3])
             if wp.static(G >= 2):
                 if box_gap(lox, hix, loy, hiy, sensors.covers[1]) <= 0.0:
                     for r in range(c1s, c1e):
-                        best[r] = ray_hit(best[r], ax - ox[r], ay - oy[r], ex, ey, dx[r], dy[r])
+                        if wp.static(local_table):
+                            best[r] = ray_hit(best[r], ax - ox[r], ay - oy[r], ex, ey, dx[r], dy[r])
+                        else:
+                            ry = sensors.rays[r]
+                            best[r] = wp.static(ray_test)(best[r], ax - ry[0], ay - ry[1], ex, ey, ry[2], ry[3])
             if wp.static(G >= 3):
                 if box_gap(lox, hix, loy, hiy, sensors.covers[2]) <= 0.0:
                     for r in range(c2s, c2e):
-                        best[r] = ray_hit(best[r], ax - ox[r], ay - oy[r], ex, ey, dx[r], dy[r])
+                        if wp.static(local_table):
+                            best[r] = ray_hit(best[r], ax - ox[r], ay - oy[r], ex, ey, dx[r], dy[r])
+                        else:
+                            ry = sensors.rays[r]
+                            best[r] = wp.static(ray_test)(best[r], ax - ry[0], ay - ry[1], ex, ey, ry[2], ry[3])
             if wp.static(G >= 4):
                 if box_gap(lox, hix, loy, hiy, sensors.covers[3]) <= 0.0:
                     for r in range(c3s, c3e):
-                        best[r] = ray_hit(best[r], ax - ox[r], ay - oy[r], ex, ey, dx[r], dy[r])
+                        if wp.static(local_table):
+                            best[r] = ray_hit(best[r], ax - ox[r], ay - oy[r], ex, ey, dx[r], dy[r])
+                        else:
+                            ry = sensors.rays[r]
+                            best[r] = wp.static(ray_test)(best[r], ax - ry[0], ay - ry[1], ex, ey, ry[2], ry[3])
         state.near[i] = nbits
         state.near_at[i] = wp.vec3(x, y, float(m))
         for j in range(sensors.count):

@@ -32,6 +32,7 @@ __all__ = [
     "far_from",
     "box_gap",
     "ray_hit",
+    "ray_hit_rcp",
     "rect_rotate_phase",
 ]
 
@@ -245,6 +246,22 @@ def ray_hit(best: float, hx: float, hy: float, ex: float, ey: float, dx: float, 
     den = dx * ey - dy * ex
     t = (hx * ey - hy * ex) / den
     u = (hx * dy - hy * dx) / den
+    ok = (t >= 0.0) and (u >= 0.0) and (u <= 1.0)
+    return wp.where(ok, wp.min(best, t), best)
+
+
+@wp.func
+def ray_hit_rcp(
+    best: float, hx: float, hy: float, ex: float, ey: float, dx: float, dy: float
+) -> float:
+    """:func:`ray_hit` with one reciprocal instead of two divisions (the CUDA kernels' form).
+
+    ``t`` and ``u`` are the numerators times ``1 / den`` (within an ulp or two of the quotients;
+    the two forms can disagree only for a ray that grazes a wall end). A parallel ray gives an
+    infinite or NaN ``t`` or ``u`` and misses, as in :func:`ray_hit`."""
+    inv = 1.0 / (dx * ey - dy * ex)
+    t = (hx * ey - hy * ex) * inv
+    u = (hx * dy - hy * dx) * inv
     ok = (t >= 0.0) and (u >= 0.0) and (u <= 1.0)
     return wp.where(ok, wp.min(best, t), best)
 

@@ -24,6 +24,7 @@ replaying the executed speeds ``state.wheel`` negated, in reverse order, retrace
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Sequence
 
 import torch
@@ -58,6 +59,19 @@ def _stream(model: Model):
     return wp.stream_from_torch(torch.cuda.current_stream(model.device))
 
 
+CUDA_KERNEL_ENV = "FUZZYRL_WHEELED_CUDA_KERNEL"
+"""Environment variable naming the step kernel's CUDA build (one of
+:data:`~.kernels.VARIANTS`; default ``fast``); the CPU always runs ``plain``."""
+
+
+def _kernel(model: Model):
+    """The step kernel for this model's footprint, rays and device (see :func:`step_kernel`)."""
+    variant = "plain"
+    if model.device.type == "cuda":
+        variant = os.environ.get(CUDA_KERNEL_ENV, "fast")
+    return step_kernel(model.robot.footprint, model.clusters, variant)
+
+
 def _active(state: State, mask) -> tuple[str, wp.array]:
     if mask is None:
         return "all", state._wp["_all"]
@@ -85,10 +99,10 @@ def _record(
     do_move: int,
 ):
     """The step kernel's launch with these arrays and scalars, recorded once and cached."""
-    key = (id(model), control_key, active_key, float(dt), do_move, model.noise, model.cull)
+    kernel = _kernel(model)
+    key = (id(model), id(kernel), control_key, active_key, float(dt), do_move, model.noise, model.cull)
     cmd = state._launches.get(key)
     if cmd is None:
-        kernel = step_kernel(model.robot.footprint, model.clusters)
         inputs = [
             model._wp_maps,
             model._wp_robot,
@@ -283,7 +297,7 @@ def capture_steps(
                 step(model, state, control, dt)
 
         return run_cpu
-    kernel = step_kernel(model.robot.footprint, model.clusters)
+    kernel = _kernel(model)
     wp.load_module(kernel.module, device=model.wp_device)  # compile before capturing
     dt = model.dt if dt is None else dt
     akey, awp = _active(state, None)

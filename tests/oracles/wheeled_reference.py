@@ -92,7 +92,7 @@ def torch_sense(model: Model, pose: torch.Tensor) -> tuple[torch.Tensor, torch.T
     beacon = torch.where(
         has[:, None],
         torch.stack([bearing, dist, torch.ones_like(dist)], -1),
-        torch.zeros(pose.shape[0], 3),
+        torch.zeros(pose.shape[0], 3, device=pose.device),
     )
     return ranges, beacon
 

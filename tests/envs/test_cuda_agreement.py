@@ -1,0 +1,140 @@
+"""The CUDA builds of the simulators' step kernels agree with the CPU build.
+
+Each wheeled build (:data:`~fuzzyrl.envs.wheeled.kernels.VARIANTS`) and each soccer build
+(:data:`~fuzzyrl.envs.legged.kernels.CUDA_VARIANTS`) is the same physics; they differ in loop
+unrolling, one reciprocal instead of two divisions per ray test, and fast math. The CPU tests
+here run every build on the CPU (where ``plain`` and ``unroll`` are bit-identical); the ``gpu``
+tests (skipped without CUDA) run each build on CUDA against the CPU ``plain`` build, allowing a
+small fraction of robots whose contact history differs by rounding.
+"""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+import fuzzyrl.envs.wheeled.sim as wsim
+from fuzzyrl.envs.legged import SoccerSim, p0_config
+from fuzzyrl.envs.legged import kernels as legged_kernels
+from fuzzyrl.envs.legged.sim import CUDA_KERNEL_ENV as SOCCER_ENV
+from fuzzyrl.envs.wheeled import WheeledSim
+from fuzzyrl.envs.wheeled.kernels import VARIANTS, step_kernel
+
+FIELDS = ("pose", "ranges_buffer", "beacon", "bumper", "escaped", "collisions", "episode")
+
+
+def _fleet(preset: str, m: str, n: int, steps: int, device: str, variant: str | None, monkeypatch):
+    """Drive ``n`` robots with deterministic wheel commands, resetting those that bump or escape."""
+    if variant is not None:
+        if device == "cpu":  # force this build on the CPU
+            monkeypatch.setattr(
+                wsim,
+                "_kernel",
+                lambda model: step_kernel(model.robot.footprint, model.clusters, variant),
+            )
+        else:
+            monkeypatch.setenv(wsim.CUDA_KERNEL_ENV, variant)
+    sim = WheeledSim(m, n, preset=preset, seed=7, device=device)
+    i = torch.arange(n, dtype=torch.float32)
+    vmax = sim.model.robot.max_wheel_speed
+    for t in range(steps):
+        w = torch.stack([torch.sin(0.37 * i + 0.05 * t), torch.cos(0.23 * i + 0.03 * t)], 1) * vmax
+        sim.step(w.to(device))
+        sim.reset(sim.state.bumper | sim.state.escaped)
+    monkeypatch.undo()
+    return {f: getattr(sim.state, f).cpu() for f in FIELDS}
+
+
+def _compare(a: dict, b: dict) -> tuple[float, dict[str, float]]:
+    """Fraction of robots whose episode history differs, and the worst difference of the others."""
+    same = (a["episode"] == b["episode"]) & (a["collisions"] == b["collisions"])
+    worst = {}
+    for f in ("pose", "ranges_buffer", "beacon"):
+        d = (a[f][same] - b[f][same]).abs()
+        if f == "pose":
+            d[:, 2] = (torch.remainder(d[:, 2] + torch.pi, 2 * torch.pi) - torch.pi).abs()
+        worst[f] = float(d.max()) if d.numel() else 0.0
+    return 1.0 - float(same.float().mean()), worst
+
+
+CASES = [("p1", "p1_complex"), ("p4", "p4_room")]
+
+
+@pytest.mark.parametrize("preset,m", CASES)
+def test_wheeled_builds_agree_on_cpu(preset, m, monkeypatch):
+    """On the CPU, ``unroll`` is bit-identical to ``plain``; ``fast`` within float rounding."""
+    ref = _fleet(preset, m, 128, 30, "cpu", "plain", monkeypatch)
+    unrolled = _fleet(preset, m, 128, 30, "cpu", "unroll", monkeypatch)
+    assert all(torch.equal(ref[f], unrolled[f]) for f in FIELDS)
+    diverged, worst = _compare(ref, _fleet(preset, m, 128, 30, "cpu", "fast", monkeypatch))
+    assert diverged <= 0.02
+    assert worst["pose"] <= 1e-4 and worst["beacon"] <= 1e-4 and worst["ranges_buffer"] <= 1e-3
+
+
+@pytest.mark.gpu
+@pytest.mark.parametrize("variant", VARIANTS)
+@pytest.mark.parametrize("preset,m", CASES)
+def test_wheeled_cuda_agrees_with_cpu(preset, m, variant, monkeypatch):
+    ref = _fleet(preset, m, 2048, 100, "cpu", "plain", monkeypatch)
+    got = _fleet(preset, m, 2048, 100, "cuda", variant, monkeypatch)
+    diverged, worst = _compare(ref, got)
+    assert diverged <= 0.02, (diverged, worst)
+    assert worst["pose"] <= 2e-3 and worst["beacon"] <= 2e-3, worst
+    assert worst["ranges_buffer"] <= 2e-2, worst
+
+
+@pytest.mark.gpu
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_wheeled_cuda_graph_equals_launches(variant, monkeypatch):
+    from fuzzyrl.envs.wheeled import Control, capture_steps, step
+
+    monkeypatch.setenv(wsim.CUDA_KERNEL_ENV, variant)
+    a = WheeledSim("p1_complex", 1024, seed=3, device="cuda")
+    b = WheeledSim("p1_complex", 1024, seed=3, device="cuda")
+    ca, cb = Control.zeros(1024, "cuda"), Control.zeros(1024, "cuda")
+    ca.wheels[:] = 0.2
+    cb.wheels[:] = 0.2
+    graph = capture_steps(b.model, b.state, cb, steps=10)
+    for _ in range(10):
+        step(a.model, a.state, ca)
+    graph()
+    torch.cuda.synchronize()
+    for f in a.state.tensor_fields():
+        assert torch.equal(getattr(a.state, f), getattr(b.state, f)), f
+
+
+def _soccer(device: str, variant: str, steps: int, monkeypatch):
+    """256 fields of P0 soccer under the same random walking commands."""
+    if device == "cpu":
+        sim = SoccerSim(p0_config(), num_fields=256)
+        sim._step_cmd = sim._record(
+            legged_kernels.cuda_step_kernel(variant), sim.num_fields, [sim._p, sim._s]
+        )
+    else:
+        monkeypatch.setenv(SOCCER_ENV, variant)
+        sim = SoccerSim(p0_config(), num_fields=256, device=device)
+        monkeypatch.undo()
+    sim.reset(start="random")
+    g = torch.Generator().manual_seed(0)
+    for _ in range(steps):
+        sim.step(torch.randint(0, 18, (256,), generator=g).to(device))
+    return sim.state.pose.cpu(), sim.state.ball_pos.cpu()
+
+
+@pytest.mark.parametrize("variant", ["unroll", "fast"])
+def test_soccer_builds_agree_on_cpu(variant, monkeypatch):
+    ref = _soccer("cpu", "plain", 20, monkeypatch)
+    got = _soccer("cpu", variant, 20, monkeypatch)
+    # the same physics; float contraction may differ, and a ball's bounce amplifies it
+    close = [(a - b).abs().amax(-1) <= 1e-3 for a, b in zip(ref, got)]
+    assert float(close[0].float().mean()) >= 0.98 and float(close[1].float().mean()) >= 0.95
+
+
+@pytest.mark.gpu
+@pytest.mark.parametrize("variant", legged_kernels.CUDA_VARIANTS)
+def test_soccer_cuda_agrees_with_cpu(variant, monkeypatch):
+    ref = _soccer("cpu", "plain", 20, monkeypatch)
+    got = _soccer("cuda", variant, 20, monkeypatch)
+    close = [(a - b).abs().amax(-1) <= 1e-3 for a, b in zip(ref, got)]
+    assert float(close[0].float().mean()) >= 0.98, float(close[0].float().mean())
+    assert float(close[1].float().mean()) >= 0.95, float(close[1].float().mean())
