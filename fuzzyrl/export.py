@@ -25,7 +25,7 @@ observations as 0/1 and their values), and returns ``out_key`` (default ``"actio
 deterministically (``ExplorationType.DETERMINISTIC``: a ``ProbabilisticActor``'s mode or mean).
 
 Speed where robots run them: fuzzy controllers with weighted-average defuzzification (flat or
-hierarchical, unbatched, piecewise-linear sets) are first rewritten by :func:`compact` into one
+hierarchical) or singleton COA (flat), unbatched, with piecewise-linear sets, are first rewritten by :func:`compact` into one
 flat rule table: every set of every behaviour and of the context evaluated in one pass, every
 rule fired by one gather, behaviours and fusion by two small matrix products -- about 30 ops
 instead of several hundred, checked against the original on random inputs before export.
@@ -93,6 +93,9 @@ class CompactFuzzy(nn.Module):
     .. math:: \mu_t = \mathrm{clamp}(\min(c^r_t + (x_{i_t} - a_t) s^r_t,\; c^f_t + (d_t - x_{i_t}) s^f_t), 0, 1),
        \quad w_r = \top_{t \in r} \mu_t, \quad y = \frac{w Y}{\sum_r w_r}
 
+    Singleton COA (flat): set heights :math:`h_k = \max_{r \to k} w_r` by one gather and a max,
+    then :math:`y_o = \sum_k h_k z_k / \sum_k h_k` over output ``o``'s sets by two products.
+
     Hierarchy: ``x`` is first extended by the context features (minima over sensor groups); the
     behaviour rules of all behaviours share one table; ``w S`` and ``w Y_b`` give every behaviour's
     denominator and numerator at once; context rules (min t-norm) give the behaviour weights
@@ -105,6 +108,8 @@ class CompactFuzzy(nn.Module):
         super().__init__()
         self.tnorm, self.context_tnorm = tnorm, context_tnorm
         self.hierarchy = "ctx_idx" in tables
+        self.singleton = "coa_idx" in tables  # singleton COA (flat controllers only)
+        self.coa_width = int(tables.pop("coa_width")) if self.singleton else 0
         self.has_groups = "groups" in tables
         self.has_weights = "rule_w" in tables
         self.has_ctx_weights = "ctx_w" in tables and not bool((tables["ctx_w"] == 1).all())
@@ -174,6 +179,9 @@ class CompactFuzzy(nn.Module):
         w = picked.prod(-1) if self.tnorm == "product" else picked.amin(-1)
         if self.has_weights:
             w = w * self.rule_w
+        if self.singleton:  # h_k = max over the rules concluding in set k; y = sum h z / sum h
+            h = F.pad(w, (0, 1)).index_select(1, self.coa_idx).view(n, -1, self.coa_width).amax(-1)
+            return self._ratio(h @ self.Z, h @ self.Zs, self.default)
         if not self.hierarchy:
             if self.partition:
                 return w @ self.Y
@@ -256,11 +264,29 @@ def _rule_index(antecedents: Tensor, index: Tensor, offset: int, pad: int, width
     return out
 
 
-def _compactable(c) -> bool:
+def _compactable(c, defuzz: tuple[str, ...] = ("weighted_average",)) -> bool:
     from .fuzzy.controller import FuzzyController
 
-    return (isinstance(c, FuzzyController) and not tuple(c.batch_shape) and c.defuzz == "weighted_average"
+    return (isinstance(c, FuzzyController) and not tuple(c.batch_shape) and c.defuzz in defuzz
             and not c.input_sets.has_gaussian)
+
+
+def _singleton_tables(c) -> dict[str, Tensor]:
+    """Singleton COA as tables: ``coa_idx [O K L]`` the rules concluding in each output set
+    (padding -> column ``R``, a rule that never fires), ``Z [O K, O]`` each set's peak in its
+    output's column and ``Zs [O K, O]`` ones there, so ``y = (h Z) / (h Zs)`` with ``h`` the
+    max-aggregated set heights. Sets no rule names get 0 in both (their peak is never used)."""
+    from .fuzzy.inference import rules_by_term
+
+    O, K = c.output_sets.kind.shape
+    table = rules_by_term(c.consequents, K)  # [O, K, L]
+    used = (table < c.consequents.shape[0]).any(-1).reshape(-1)  # [O K]
+    owner = torch.arange(O).repeat_interleave(K)
+    Zs = torch.zeros(O * K, O, dtype=c.default.dtype)
+    Zs[torch.arange(O * K), owner] = used.to(Zs.dtype)
+    peaks = torch.where(used, c.output_sets.peaks().detach().reshape(-1), torch.zeros(()))
+    return {"coa_idx": table.reshape(-1).clone(), "Z": Zs * peaks.to(Zs.dtype).unsqueeze(1), "Zs": Zs,
+            "coa_width": torch.tensor(table.shape[-1])}
 
 
 def _compact_tables(policy: nn.Module) -> CompactFuzzy | None:
@@ -269,15 +295,20 @@ def _compact_tables(policy: nn.Module) -> CompactFuzzy | None:
     from .fuzzy.hierarchy import HierarchicalController
 
     if isinstance(policy, FuzzyController):
-        if not _compactable(policy):
+        if not _compactable(policy, ("weighted_average", "singleton_coa")):
             return None
         terms, index = _flat_terms(policy.input_sets, list(range(policy.num_inputs)))
         T = terms["term_input"].numel()
         tables = dict(terms, rule_idx=_rule_index(policy.antecedents, index, 0, T, policy.num_inputs),
-                      Y=policy.rule_outputs().detach().clone(), default=policy.default.clone())
+                      default=policy.default.clone())
+        if policy.defuzz == "singleton_coa":
+            tables.update(_singleton_tables(policy))
+        else:
+            tables["Y"] = policy.rule_outputs().detach().clone()
         if not policy._unit_weights:
             tables["rule_w"] = policy.rule_weights.clone()
-        return CompactFuzzy(tables, tnorm=policy.tnorm, partition=_partition(policy))
+        return CompactFuzzy(tables, tnorm=policy.tnorm,
+                            partition=policy.defuzz == "weighted_average" and _partition(policy))
     if not isinstance(policy, HierarchicalController) or tuple(policy.batch_shape):
         return None
     behaviours = [policy.behaviours[n] for n in policy.behaviour_names]

@@ -21,7 +21,7 @@ from fuzzyrl.export import (
     to_torchscript,
 )
 from fuzzyrl.fuzzy import FuzzyController
-from fuzzyrl.fuzzy.membership import Variable, triangle
+from fuzzyrl.fuzzy.membership import Variable, trapezoid, triangle
 from fuzzyrl.fuzzy.rules import parse_rules
 
 
@@ -118,6 +118,30 @@ def test_compact_equals_the_original():
     x = torch.rand(2000, 2, generator=g) * torch.tensor([6.0, 4.0]) - torch.tensor([0.5, 1.5])
     with torch.no_grad():
         torch.testing.assert_close(cf(x), flc(x), rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("tnorm", ["min", "product"])
+def test_compact_singleton_coa_equals_the_original(tnorm):
+    """Two outputs, a set no rule names, a missing grid cell (nothing fires there), weights."""
+    tri = [triangle(f"s{k}", (k - 1) / 4, k / 4, (k + 1) / 4) for k in range(5)]
+    a, b = Variable("a", tri, (0, 1)), Variable("b", tri, (0, 1))
+    u = Variable("u", [triangle(f"o{k}", (k - 1) / 4, k / 4, (k + 1) / 4) for k in range(6)], (0, 1.25))
+    v = Variable("v", [trapezoid("lo", -1, -1, 0, 0.5), triangle("hi", 0, 1, 2)], (-1, 2))
+    text = "\n".join(f"IF a IS s{i} AND b IS s{j} THEN u IS o{(i + j) % 5} AND v IS {'lo' if i < 3 else 'hi'}"
+                     + (" WITH 0.5" if j == 4 else "") for i in range(5) for j in range(5) if (i, j) != (2, 2))
+    flc = FuzzyController([a, b], [u, v], parse_rules(text, [a, b], [u, v]), tnorm=tnorm,
+                          defuzz="singleton_coa", default=[0.3, -0.2])
+    c = compact(snapshot(flc))
+    assert isinstance(c, CompactFuzzy) and c.singleton
+    g = torch.Generator().manual_seed(5)
+    x = torch.rand(4000, 2, generator=g) * 1.6 - 0.3  # beyond the sets too, where nothing fires
+    x[:3] = torch.tensor([0.5, 0.5])  # the missing cell's peak: only its neighbours' edges at 0
+    with torch.no_grad():
+        want = flc(x)
+        torch.testing.assert_close(c(x), want, rtol=0, atol=1e-6)
+        prog = to_torchscript(flc, example=x[:2])
+        torch.testing.assert_close(prog(x), want, rtol=0, atol=1e-6)
+    assert len([n for n in prog.graph.nodes() if n.kind().startswith("aten::")]) <= 30
 
 
 def test_compact_program_is_small():
