@@ -29,7 +29,70 @@ from .kernels_tables import normal_table, padded_rays, ray_clusters
 from .maps import Map, get_map
 from .robot import RobotConfig, SensorLayout, p1_layout, p1_robot
 
-__all__ = ["Model", "State", "Control", "make_state"]
+__all__ = ["Model", "State", "Control", "make_state", "body_overlap"]
+
+
+def body_overlap(
+    walls: torch.Tensor, count: torch.Tensor, pose: torch.Tensor, geom: tuple[float, float, float, float],
+    disc: bool,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Which robots' bodies overlap a wall at ``pose``: the pure, batched test the simulator's
+    start and teleport checks use (torch, any device; no host sync).
+
+    Args:
+        walls: ``[K, W, 4]`` segments ``(x0, y0, x1, y1)`` in m (padded).
+        count: ``[K]`` valid segments per row.
+        pose: ``[K, 3]`` ``(x, y, theta)``, m and rad.
+        geom: ``(hx, hy, offset, radius)`` as :attr:`Model.geom` (half length, half width and
+            centre offset of a rectangle; radius of a disc), m.
+        disc: the disc footprint (else the rectangle).
+
+    Returns:
+        ``overlap [K]`` bool, ``clearance [K]`` (m, centre to the nearest wall) and ``wall [K]``
+        (index of the nearest wall).
+    """
+    hx, hy, off, radius = (float(v) for v in geom)
+    valid = torch.arange(walls.shape[1], device=walls.device) < count.unsqueeze(-1)  # [K, W]
+    c, s = torch.cos(pose[:, 2:3]), torch.sin(pose[:, 2:3])
+    x0, y0 = walls[..., 0] - pose[:, :1], walls[..., 1] - pose[:, 1:2]
+    x1, y1 = walls[..., 2] - pose[:, :1], walls[..., 3] - pose[:, 1:2]
+    ex, ey = x1 - x0, y1 - y0
+    t = ((-x0 * ex - y0 * ey) / (ex * ex + ey * ey).clamp_min(1e-12)).clamp(0, 1)
+    dist = torch.hypot(x0 + t * ex, y0 + t * ey)
+    dist = torch.where(valid, dist, torch.full_like(dist, float("inf")))
+    clearance, wall = dist.min(-1)
+    if disc:
+        hit = dist < radius
+    else:  # Liang-Barsky: does the segment, in the body frame, cut the box [-hx, hx] x [-hy, hy]?
+        bx0, by0 = c * x0 + s * y0 - off, -s * x0 + c * y0
+        bx1, by1 = c * x1 + s * y1 - off, -s * x1 + c * y1
+        dx, dy = bx1 - bx0, by1 - by0
+        lo, up = torch.zeros_like(dx), torch.ones_like(dx)
+        hit = torch.ones_like(valid)
+        for p, q in ((-dx, bx0 + hx), (dx, hx - bx0), (-dy, by0 + hy), (dy, hy - by0)):
+            ratio = q / torch.where(p == 0, torch.ones_like(p), p)
+            hit = hit & ~((p == 0) & (q < 0))
+            lo = torch.where(p < 0, torch.maximum(lo, ratio), lo)
+            up = torch.where(p > 0, torch.minimum(up, ratio), up)
+        hit = hit & (lo <= up)
+    return (hit & valid).any(-1), clearance, wall
+
+
+def _check_starts(maps: Sequence[Map], geom, disc: bool) -> None:
+    """Refuse a map whose start pose puts the robot's body on or across a wall."""
+    for m in maps:
+        k = len(m.start)
+        walls = torch.tensor(m.segments, dtype=torch.float64).expand(k, -1, -1)
+        count = torch.full((k,), m.num_segments)
+        hit, clear, wall = body_overlap(walls, count, torch.tensor(m.start, dtype=torch.float64), geom, disc)
+        if bool(hit.any()):
+            i = int(torch.nonzero(hit)[0])
+            shape = f"disc of radius {geom[3]:g} m" if disc else f"{2 * geom[0]:g} x {2 * geom[1]:g} m rectangle"
+            raise ValueError(
+                f"map {m.name!r} ({m.source or 'in code'}): start {i} {tuple(round(float(v), 4) for v in m.start[i])} "
+                f"puts the robot's body ({shape}) on a wall: clearance {float(clear[i]):.4g} m to segment "
+                f"{int(wall[i])} {m.segments[int(wall[i])].tolist()}"
+            )
 
 
 class Model:
@@ -185,6 +248,8 @@ class Model:
         vmax = r.max_wheel_speed
         reach_move = (vmax * (1 + 4.1 * r.wheel_noise_rel) + 4.1 * r.wheel_noise_abs) * self.dt
         self.near_radius = float(r.radius + SKIN + 1.05 * reach_move + 1e-3)
+        self.disc = r.footprint == "disc"
+        _check_starts(self.maps, tuple(self.geom), self.disc)
 
         self.normal_table = torch.tensor(normal_table(), **f32)
         self._wp_ntab = view(self.normal_table)

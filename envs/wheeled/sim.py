@@ -24,6 +24,7 @@ replaying the executed speeds ``state.wheel`` negated, in reverse order, retrace
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Callable, Sequence
 
@@ -200,11 +201,24 @@ def reset(
         start: which start pose of the robot's map: ``"cycle"`` (``robot_id % count``),
             ``"first"``, ``"random"`` (keyed on seed, robot id and episode number) or ``"keep"``.
         jitter: standard deviations (m, rad) of keyed Gaussian noise on the start pose.
-        poses: explicit start poses, ``[N, 3]`` or ``[K, 3]`` for the K masked robots.
+        poses: explicit start poses, ``[N, 3]`` or ``[K, 3]`` for the K masked robots; checked
+            as :func:`set_pose` checks them.
+
+    Raises:
+        ValueError: an unknown ``start``, a ``jitter`` that is not two finite numbers >= 0, or
+            explicit ``poses`` that are not finite or put a body on a wall. (The map's own start
+            poses were checked when the :class:`Model` was built; jittered poses are not checked,
+            which keeps a masked reset inside the step loop free of host syncs.)
     """
     _check(model, state)
     if start not in START_MODES:
         raise ValueError(f"start: {start!r} is not one of {sorted(START_MODES)}")
+    try:
+        jx, jy = (float(v) for v in jitter)
+    except (TypeError, ValueError):
+        raise ValueError(f"jitter: expected two standard deviations (m, rad), got {jitter!r}") from None
+    if not (math.isfinite(jx) and math.isfinite(jy) and jx >= 0 and jy >= 0):
+        raise ValueError(f"jitter: expected two finite standard deviations >= 0 (m, rad), got {jitter!r}")
     akey, awp = _active(state, mask)
     wp.launch(
         reset_kernel,
@@ -213,7 +227,7 @@ def reset(
             model._wp_maps,
             state._wp_state,
             START_MODES[start if poses is None else "keep"],
-            wp.vec2(float(jitter[0]), float(jitter[1])),
+            wp.vec2(jx, jy),
             awp,
         ],
         device=model.wp_device,
@@ -221,18 +235,51 @@ def reset(
     )
     sel = None if mask is None else state._mask.clone()
     if poses is not None:
-        _write_pose(state, poses, sel)
+        _write_pose(model, state, poses, sel)
         idx = slice(None) if sel is None else sel
         state.pose[idx, 2] = torch.remainder(state.pose[idx, 2] + torch.pi, 2 * torch.pi) - torch.pi
         state.mark_pose[idx] = state.pose[idx]
     return sense(model, state, sel)
 
 
-def _write_pose(state: State, pose, mask) -> None:
+def _check_poses(model: Model, pose: torch.Tensor, robots: torch.Tensor) -> None:
+    """Refuse non-finite poses, poses far off the map and bodies on a wall (one host sync).
+
+    ``pose [K, 3]`` float32 for the robots with ids ``robots [K]``. The error names the robot,
+    its map and the pose.
+    """
+    from .maps import MAX_START_CLEARANCE
+    from .model import body_overlap
+
+    finite = torch.isfinite(pose).all(-1)
+    maps = model.map_id[robots].long()
+    hit, clearance, wall = body_overlap(
+        model.map_walls[maps], model.map_wall_count[maps], torch.nan_to_num(pose), tuple(model.geom), model.disc
+    )
+    bad = ~finite | hit | (clearance > MAX_START_CLEARANCE)
+    if not bool(bad.any()):
+        return
+    k = int(torch.nonzero(bad)[0])
+    robot, m = int(robots[k]), model.maps[int(maps[k])]
+    where = f"pose of robot {robot} (map {m.name!r}): {[round(float(v), 4) for v in pose[k]]}"
+    if not bool(finite[k]):
+        raise ValueError(f"{where} is not finite (x, y in m and theta in rad must be numbers)")
+    if bool(hit[k]):
+        raise ValueError(
+            f"{where} puts the robot's body on a wall (clearance {float(clearance[k]):.4g} m from the centre to "
+            f"segment {int(wall[k])} {[round(float(v), 4) for v in model.map_walls[int(maps[k]), int(wall[k])]]})"
+        )
+    raise ValueError(
+        f"{where} is {float(clearance[k]):.4g} m from the nearest wall (at most {MAX_START_CLEARANCE:g} m: off the map)"
+    )
+
+
+def _write_pose(model: Model, state: State, pose, mask) -> None:
     p = torch.as_tensor(pose, dtype=torch.float32, device=state.device)
     if mask is None:
         if p.shape != (state.num_robots, 3):
             raise ValueError(f"pose: expected shape [{state.num_robots}, 3], got {list(p.shape)}")
+        _check_poses(model, p, torch.arange(state.num_robots, device=state.device))
         state.pose.copy_(p)
         return
     idx = _as_index(mask, state.num_robots, state.device)
@@ -243,6 +290,8 @@ def _write_pose(state: State, pose, mask) -> None:
         raise ValueError(
             f"pose: expected shape [{k}, 3] (one per selected robot) or [{state.num_robots}, 3], got {list(p.shape)}"
         )
+    robots = torch.arange(state.num_robots, device=state.device)[idx]
+    _check_poses(model, p, robots)
     state.pose[idx] = p
 
 
@@ -250,9 +299,15 @@ def set_pose(model: Model, state: State, pose, mask=None) -> State:
     """Teleport robots: ``pose [N, 3]`` (or ``[K, 3]`` for the K robots in ``mask``), m and rad.
 
     Clears bumper and wheel speeds and refreshes the readings; odometry and counters are kept.
+
+    Raises:
+        ValueError: a wrong shape, or a pose that is not finite, is farther than
+            :data:`~fuzzyrl.envs.wheeled.maps.MAX_START_CLEARANCE` from every wall, or puts the
+            robot's body on a wall (exact for disc and rectangle). Nothing is written then. The
+            check costs one host sync per call (a teleport, not a step).
     """
     _check(model, state)
-    _write_pose(state, pose, mask)
+    _write_pose(model, state, pose, mask)
     idx = slice(None) if mask is None else _as_index(mask, state.num_robots, state.device)
     state.pose[idx, 2] = torch.remainder(state.pose[idx, 2] + torch.pi, 2 * torch.pi) - torch.pi
     state.bumper[idx] = False

@@ -36,7 +36,7 @@ from fuzzyrl.envs.wheeled import (
 )
 from fuzzyrl.envs.wheeled.kernels import SKIN
 
-FAR = Map(name="open", segments=[[100.0, -1.0, 100.0, 1.0]], start=[[0.0, 0.0, 0.0]])
+FAR = Map(name="open", segments=[[40.0, -1.0, 40.0, 1.0]], start=[[0.0, 0.0, 0.0]])  # 40 m: out of sensor range
 ROOM = Map(
     name="room",
     segments=[[-1, -1, 1, -1], [1, -1, 1, 1], [1, 1, -1, 1], [-1, 1, -1, -1]],
@@ -191,13 +191,17 @@ def random_layout(rng, n):
 def test_ray_casts_match_exact_distances_on_random_segments(which):
     rng = np.random.default_rng({"random": 0, "p1": 1, "p4": 2}[which])
     segs = rng.uniform(0, 8, size=(30, 4))
-    m = Map(name="random", segments=segs, start=[[4, 4, 0]])
+    m = Map(name="random", segments=segs, start=[clearest_point(segs, 0, 8)])
     layout = {"random": random_layout(rng, 12), "p1": p1_layout(), "p4": P4}[which]
     robot = p4_robot() if which == "p4" else p1_robot()
     n = 48
-    poses = np.concatenate(
-        [rng.uniform(0.5, 7.5, size=(n, 2)), rng.uniform(-math.pi, math.pi, size=(n, 1))], 1
+    cand = np.concatenate(
+        [rng.uniform(0.5, 7.5, size=(16 * n, 2)), rng.uniform(-math.pi, math.pi, size=(16 * n, 1))], 1
     )
+    # set_pose refuses a body on a wall: cast from poses where the body is clear
+    clear = ~footprint_overlaps(Model(m, len(cand), robot=robot), torch.tensor(cand, dtype=torch.float32))
+    poses = cand[clear.numpy()][:n]
+    assert len(poses) == n
     got = {}
     for cull in (True, False):
         sim = WheeledSim(m, n, robot=robot, layout=layout, noise=False, cull=cull)
@@ -290,6 +294,17 @@ def segments_cross(p, q, segs):
     return bool(((d1 * d2 < 0) & (d3 * d4 < 0)).any())
 
 
+def clearest_point(segs, lo, hi):
+    """The point of a 41 x 41 grid on [lo, hi]^2 farthest from every segment, as a start pose."""
+    g = np.linspace(lo, hi, 41)
+    pts = np.stack(np.meshgrid(g, g), -1).reshape(-1, 1, 2)
+    a, e = segs[None, :, :2], segs[None, :, 2:] - segs[None, :, :2]
+    u = np.clip(((pts - a) * e).sum(-1) / (e * e).sum(-1), 0, 1)
+    dist = np.linalg.norm(pts - a - u[..., None] * e, axis=-1).min(1)
+    x, y = pts[int(dist.argmax()), 0]
+    return [float(x), float(y), 0.0]
+
+
 def random_world(seed, walls=12):
     rng = np.random.default_rng(seed)
     segs = np.concatenate(
@@ -298,7 +313,7 @@ def random_world(seed, walls=12):
             np.array([[0, 0, 4, 0], [4, 0, 4, 4], [4, 4, 0, 4], [0, 4, 0, 0]], float),
         ]
     )
-    return Map(name="random", segments=segs, start=[[2, 2, 0]])
+    return Map(name="random", segments=segs, start=[clearest_point(segs, 0.5, 3.5)])
 
 
 def clear_poses(m, robot, n, rng):
