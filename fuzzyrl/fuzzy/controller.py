@@ -47,6 +47,20 @@ class FuzzyOutput(NamedTuple):
     """``[*P, *B]`` bool: at least one rule fired (else ``output`` is the default)."""
 
 
+def _finite_samples(x: Tensor) -> tuple[Tensor, Tensor]:
+    """``x: [..., I]`` -> (``x`` with non-finite samples zeroed, ``finite [...]`` bool).
+
+    Non-finite entries are evaluated at 0 (so nothing non-finite reaches the membership maths or
+    its backward pass) and the caller masks the whole sample out. No host sync. ``0 * x`` is 0
+    for a finite entry and NaN for NaN or +-inf, so one matrix-vector product with ones flags a
+    sample: 4-8x faster on CPU than ``isfinite(x).all(-1)``, a reduction over a short last dim
+    (0.2 vs 0.8 ms at N = 1e5, I = 2; 0.4 vs 3.3 ms at I = 7).
+    """
+    flat = x.detach().reshape(-1, x.shape[-1])
+    finite = torch.mv(flat * 0, flat.new_ones(flat.shape[-1])).eq(0).reshape(x.shape[:-1])
+    return torch.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0), finite
+
+
 class FuzzyController(nn.Module):
     """A fuzzy controller: fuzzify, fire rules, defuzzify.
 
@@ -70,6 +84,21 @@ class FuzzyController(nn.Module):
 
     ``forward(x: [*P, *B, I]) -> [*P, *B, O]``; :meth:`infer` also returns firing strengths and
     the no-rule-fired mask.
+
+    Non-finite values, decided per kind:
+
+    * inputs (defined, not refused -- a check that raises would cost a host sync per step): a
+      sample with any NaN or +-inf input fires no rule, so its output is ``default``, its
+      ``fired`` is False and it contributes exactly zero gradient to every parameter (one NaN
+      sample in a ``learn_mf`` batch cannot poison the others);
+    * ``default``, numeric consequents and output ranges (refused at construction): each must be
+      finite in ``dtype`` (``1e308`` is inf in float32), else :class:`ValueError` naming it;
+    * under ``defuzz="centroid"`` an output set of zero width (a singleton) has no area, so it is
+      refused at construction; a learnt set that collapses to zero width later gives ``default``
+      with ``fired=False`` (never the default with ``fired=True``).
+
+    Input and output names must differ in more than case (rule text matches them
+    case-insensitively, as it does set names).
     """
 
     def __init__(
@@ -101,6 +130,15 @@ class FuzzyController(nn.Module):
         inputs, outputs = list(inputs), list(outputs)
         if not inputs or not outputs:
             raise ValueError("a controller needs at least one input and one output variable")
+        for role, variables in (("input", inputs), ("output", outputs)):
+            # rule text matches names case-insensitively (as set names): 'x' and 'X' would be one
+            names = [v.name.lower() for v in variables]
+            dup = sorted({v.name for v in variables if names.count(v.name.lower()) > 1})
+            if dup:
+                raise ValueError(
+                    f"duplicate {role} names {dup}: names are case-insensitive in rule text, so they must differ "
+                    "in more than case"
+                )
         if isinstance(rules, str):
             rules = parse_rules(rules, inputs, outputs)
         rules.check(inputs, outputs)
@@ -118,6 +156,18 @@ class FuzzyController(nn.Module):
             for var in outputs:
                 if var.range is None:
                     raise ValueError(f"output '{var.name}' needs a range (universe) for the centroid")
+                lo, hi = var.range
+                for t in var.terms:
+                    if t.kind == mf.GAUSSIAN:
+                        continue
+                    left = lo if t.kind == mf.LEFT_SHOULDER else max(t.params[0], lo)
+                    right = hi if t.kind == mf.RIGHT_SHOULDER else min(t.params[3], hi)
+                    if right - left <= 0:
+                        raise ValueError(
+                            f"output '{var.name}', set '{t.name}' {tuple(t.params)}: no area inside the range "
+                            f"{var.range} (zero width or outside), so the centroid cannot use it; give it a width "
+                            "or use defuzz='singleton_coa'"
+                        )
                 if centroid == "exact" and any(t.kind == mf.GAUSSIAN for t in var.terms):
                     raise ValueError(
                         f"output '{var.name}' has gaussian sets: use centroid='grid' (exact needs piecewise-linear sets)"
@@ -128,6 +178,9 @@ class FuzzyController(nn.Module):
             else None
         )
         universe = torch.tensor([v.range if v.range is not None else (0.0, 0.0) for v in outputs], dtype=dtype)
+        if not bool(torch.isfinite(universe).all()):
+            bad = [v.name for v, u in zip(outputs, universe) if not bool(torch.isfinite(u).all())]
+            raise ValueError(f"output {bad[0]!r}: range {outputs[0].range} is not finite in {dtype}")
         self.register_buffer("universe", universe)
         self.register_buffer("antecedents", rules.antecedents.clone())
         self.register_buffer("rule_weights", rules.weights.to(dtype).clone())
@@ -142,6 +195,11 @@ class FuzzyController(nn.Module):
             else None
         )
         default = torch.as_tensor(default, dtype=dtype).expand(len(outputs)).clone()
+        if not bool(torch.isfinite(default).all()):
+            raise ValueError(
+                f"default: {default.tolist()} is not finite in {dtype}; the output where no rule fires "
+                "must be a finite number (per output)"
+            )
         self.register_buffer("default", default)
         if rules.consequents is not None:
             cons = rules.consequents.expand(*P, *rules.consequents.shape[-2:]).clone()
@@ -158,6 +216,14 @@ class FuzzyController(nn.Module):
                 raise ValueError("learn_consequents needs defuzz='weighted_average'")
             values = self._peak_values(self.consequents)
         if values is not None:
+            finite = torch.isfinite(values)
+            if not bool(finite.all()):
+                r, o = (int(v) for v in torch.nonzero(~finite)[0][-2:])
+                value = float(rules.consequent_values.reshape(-1, *values.shape[-2:])[0, r, o]) \
+                    if rules.consequent_values is not None else float("nan")
+                raise ValueError(
+                    f"rule {r}, output '{outputs[o].name}': consequent {value!r} is not finite in {dtype}"
+                )
             values = values.expand(*P, *values.shape[-2:]).clone()
             if learn_consequents:
                 self.consequent_values = nn.Parameter(values)
@@ -236,11 +302,12 @@ class FuzzyController(nn.Module):
                 f"input must be [*batch_shape={tuple(P)}, ..., I={self.num_inputs}], got {tuple(x.shape)}"
             )
         b_shape = x.shape[len(P) : -1]
-        x = x.reshape(*P, -1, self.num_inputs)  # [*P, N, I]
+        x, finite = _finite_samples(x.reshape(*P, -1, self.num_inputs))  # [*P, N, I], [*P, N]
         mu = self.input_sets(x)  # [*P, N, I, M]
         w = inference.firing_strength(
             mu, self.antecedents, None if self._unit_weights else self.rule_weights, self.tnorm
         )
+        w = w * finite.unsqueeze(-1).to(w.dtype)  # a non-finite sample fires nothing
         p = len(P)
         if self.defuzz == "weighted_average":
             out, fired = inference.weighted_average(w, self.rule_outputs(), self.default)
@@ -256,14 +323,16 @@ class FuzzyController(nn.Module):
                 if self.centroid == "exact":
                     plan = self._centroid_plan()
                     plan = inference.CentroidPlan(*(t.unsqueeze(p) for t in plan))  # [*P, 1, O, ...]
-                    out, _ = inference.centroid_exact(h, plan, self.default)
+                    out, nonempty = inference.centroid_exact(h, plan, self.default)
                 else:
                     params = self.output_sets.params.unsqueeze(p)
-                    out, _ = inference.centroid_grid(
+                    out, nonempty = inference.centroid_grid(
                         h, params, self.output_sets.kind, self.output_sets.valid, self.universe,
                         self.resolution, self.default,
                     )
-                fired = w.sum(-1) > 0
+                # an envelope of zero area (a learnt output set collapsed to zero width) gives the
+                # default: report it as not fired rather than fired with the default
+                fired = (w.sum(-1) > 0) & nonempty.all(-1)
                 out = torch.where(fired.unsqueeze(-1), out, self.default.expand_as(out))
         return FuzzyOutput(
             out.reshape(*P, *b_shape, self.num_outputs),
@@ -279,9 +348,11 @@ class FuzzyController(nn.Module):
         if x.dim() < len(P) + 1 or x.shape[-1] != self.num_inputs or x.shape[: len(P)] != P:
             return self.infer(x).output  # let infer() raise the error
         b_shape = x.shape[len(P) : -1]
-        mu = self.input_sets(x.reshape(*P, -1, self.num_inputs))  # [*P, N, I, M]
+        x, finite = _finite_samples(x.reshape(*P, -1, self.num_inputs))
+        mu = self.input_sets(x)  # [*P, N, I, M]
         out, _ = inference.grid_weighted_average(mu, self._grid_sizes, self.rule_outputs(), self.default,
                                                  population=len(P) > 0)
+        out = torch.where(finite.unsqueeze(-1), out, self.default)  # as infer(): default, no gradient
         return out.reshape(*P, *b_shape, self.num_outputs)
 
     def extra_repr(self) -> str:

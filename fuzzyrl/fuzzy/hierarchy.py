@@ -26,7 +26,7 @@ import torch
 from torch import Tensor, nn
 
 from . import inference
-from .controller import FuzzyController
+from .controller import FuzzyController, _finite_samples
 from .membership import MembershipFunctions, Variable, triangle
 from .rules import parse_rules
 
@@ -61,7 +61,11 @@ class HierarchicalController(nn.Module):
         context_rules: text ``IF d1 IS LOW THEN behaviour IS avoid`` (one output variable
             named ``behaviour`` whose sets are the behaviour names).
         context_tnorm: t-norm of the context rules (``"min"``, Saffiotti's choice).
-        default: fused command ``[O]`` where no context rule fires.
+        default: fused command ``[O]`` where no context rule fires; must be finite.
+
+    A sensor vector with any NaN or +-inf entry is a sample where nothing fires: its fused
+    command is ``default``, every weight, firing strength and contribution is 0, and it gives
+    zero gradient (as :class:`FuzzyController` does; no host sync).
     """
 
     def __init__(
@@ -110,6 +114,8 @@ class HierarchicalController(nn.Module):
         self.register_buffer("context_weights", ctx.weights.to(dtype))
         self.context_tnorm = context_tnorm
         self.register_buffer("default", torch.as_tensor(default, dtype=dtype).expand(first.num_outputs).clone())
+        if not bool(torch.isfinite(self.default).all()):
+            raise ValueError(f"default: {self.default.tolist()} is not finite in {dtype}; it must be a finite number")
         counts = [behaviours[n].num_rules for n in names]
         self.rule_offsets = [0] + list(torch.tensor(counts).cumsum(0).tolist())
         self.register_buffer(
@@ -128,11 +134,12 @@ class HierarchicalController(nn.Module):
         return getattr(self, f"_inputs_{name}")
 
     def context_weights_of(self, x: Tensor) -> Tensor:
-        """``x: [*P, *B, I] -> BW [*P, *B, NB]``."""
+        """``x: [*P, *B, I] -> BW [*P, *B, NB]`` (0 for a sample with a non-finite entry)."""
+        x, finite = _finite_samples(x)
         d = x[..., self.context_groups].amin(-1)  # [*P, *B, G]
         mu = self.context_sets(d)
         w = inference.firing_strength(mu, self.context_antecedents, self.context_weights, self.context_tnorm)
-        return inference.term_heights(w, self.context_table)[..., 0, :]
+        return inference.term_heights(w, self.context_table)[..., 0, :] * finite.unsqueeze(-1).to(w.dtype)
 
     def infer(self, x: Tensor) -> HierarchicalOutput:
         """Run every behaviour, weight by context and fuse. ``x: [*P, *B, I]`` sensor vector."""

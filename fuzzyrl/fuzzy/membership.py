@@ -451,7 +451,8 @@ class MembershipFunctions(nn.Module):
         self.batch_shape = torch.Size(batch_shape)
         self.parametrization = parametrization
         params, kind, valid = stack_terms(variables)
-        validate(params, kind, valid, self.variable_names, self.term_names)
+        # checked in the storage dtype: 1e39 is finite in float64 but inf in float32
+        validate(params.to(dtype), kind, valid, self.variable_names, self.term_names)
         self.register_buffer("kind", kind)
         self.register_buffer("valid", valid)
         self.has_gaussian = bool((kind == GAUSSIAN).any())
