@@ -143,7 +143,7 @@ def validate(config: Config) -> None:
     the recorded paths fit :data:`fuzzyrl.config.MEMORY_BUDGET_BYTES`."""
     steps = config.max_minutes * 60 / 0.3  # the Pioneer preset's control period
     K = min(config.trajectory_runs, config.runs)
-    check_memory("runs", config.runs, run_bytes(config), fixed_bytes=steps * K * 13, what="runs")
+    check_memory("runs", config.runs, run_bytes(config), what="runs")
     check_memory("max_minutes", config.max_minutes, 60 / 0.3 * K * 13, fixed_bytes=config.runs * run_bytes(config),
                  what="minutes")
     check_memory("eval_minutes", config.eval_minutes, 60 / 0.3 * config.runs * 16,

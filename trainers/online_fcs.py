@@ -161,7 +161,7 @@ def validate(config: Config) -> None:
     the recorded paths and the evaluation robots fit :data:`fuzzyrl.config.MEMORY_BUDGET_BYTES`."""
     P = len(config.members())
     K = min(config.trajectory_learners, P)
-    check_memory("seeds", P, LEARNER_BYTES, fixed_bytes=config.steps / 10 * K * 12, what="learners")
+    check_memory("seeds", P, LEARNER_BYTES, what="learners")
     check_memory("steps", config.steps, K * 1.2, fixed_bytes=P * LEARNER_BYTES, what="steps")
     maps = len(config.maps)  # an evaluation runs P x eval_starts robots on each training map at once
     check_memory("eval_starts", config.eval_starts, P * maps * (ROBOT_BYTES + config.eval_steps / 5 * 8),
