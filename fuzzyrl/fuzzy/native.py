@@ -10,7 +10,9 @@ It is compiled on first use with the system C compiler and cached, with the comp
 and cache directory of the Fuzzy ART kernel (:mod:`fuzzyrl.art.native`: ``$CC``, else ``cc``,
 ``gcc`` or ``clang``; ``-O3 -ffp-contract=off``, plus ``-march=native`` where the compiler takes
 it; ``$FUZZYRL_CACHE_DIR``, the file name keyed on source, compiler, flags and machine), and
-loaded with ``ctypes``. Set ``FUZZYRL_FUZZY_NATIVE=0`` to disable it; :func:`native_available`
+loaded with ``ctypes``. It adds ``-fno-trapping-math`` (no floating-point traps are enabled, so
+results are unchanged): without it GCC will not turn the centroid loop's compares into vector
+min/max, and that loop runs 5-7x slower. Set ``FUZZYRL_FUZZY_NATIVE=0`` to disable it; :func:`native_available`
 says whether it loaded (and :func:`native_error` why not). Without a compiler the Warp kernel
 and the torch module still work.
 
@@ -40,7 +42,7 @@ __all__ = ["Job", "native_available", "native_error", "library", "block_size", "
 
 # the C source, shipped as package data (pyproject.toml: [tool.setuptools.package-data])
 _KERNEL_FILE = Path(__file__).with_name("inference_kernel.c")
-_FLAGS = ["-O3", "-ffp-contract=off", "-fno-strict-aliasing", "-fPIC", "-shared", "-std=gnu99"]
+_FLAGS = ["-O3", "-ffp-contract=off", "-fno-trapping-math", "-fno-strict-aliasing", "-fPIC", "-shared", "-std=gnu99"]
 _ENV = "FUZZYRL_FUZZY_NATIVE"
 _NATIVE: dict = {"lib": None, "error": None, "tried": False, "warned": False}
 _LOCK = threading.Lock()
