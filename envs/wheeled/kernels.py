@@ -177,7 +177,7 @@ RECT = 1
 VARIANTS = ("plain", "unroll", "fast")
 """Builds of the step kernel. ``plain``: the CPU build (ray loops kept as loops over local
 arrays, which the C++ compiler vectorises; exact divisions). ``unroll`` (for CUDA): the ray loops
-unrolled, so each ray's best distance lives in a register and the ray table is read (warp-uniform
+unrolled (up to 64 trips), so each ray's best distance lives in a register and the ray table is read (warp-uniform
 loads) instead of copied into per-thread arrays that a GPU keeps in local memory. ``fast`` (the
 CUDA default): ``unroll`` plus one reciprocal per ray-wall test instead of two divisions
 (:func:`~.kernels_geometry.ray_hit_rcp`) and CUDA fast math (approximate division, sqrt, sin,
@@ -208,7 +208,7 @@ def step_kernel(
     ray_test = ray_hit_rcp if variant == "fast" else ray_hit
     options = {"max_unroll": 1}
     if variant != "plain":
-        options = {"max_unroll": 256, "fast_math": variant == "fast"}
+        options = {"max_unroll": 64, "fast_math": variant == "fast"}
     R = clusters[-1][1]
     G = len(clusters)
     padded = list(clusters) + [(R, R)] * (MAX_CLUSTERS - G)
