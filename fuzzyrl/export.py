@@ -100,7 +100,8 @@ class CompactFuzzy(nn.Module):
     behaviour rules of all behaviours share one table; ``w S`` and ``w Y_b`` give every behaviour's
     denominator and numerator at once; context rules (min t-norm) give the behaviour weights
     (max over the rules naming a behaviour), and the fused command is their weighted average.
-    Where nothing fires a behaviour (the fusion) returns its default, as the originals do.
+    Where nothing fires a behaviour (the fusion) returns its default, as the originals do; a
+    sample with a NaN or infinite input returns the default, as the originals do.
     """
 
     def __init__(self, tables: dict[str, Tensor], *, tnorm: str, context_tnorm: str = "min",
@@ -167,6 +168,17 @@ class CompactFuzzy(nn.Module):
         return torch.minimum(rise, fall).clamp(0.0, 1.0)
 
     def forward(self, x: Tensor) -> Tensor:
+        # A sample with a NaN or infinite entry fires nothing, as in the originals: its output is
+        # the default. poison is 0 for a finite sample and NaN otherwise (0 * x is NaN only for a
+        # NaN or inf x); added to the final denominator it makes "den > 0" false (2 ops, no where).
+        poison = (x * 0).sum(-1, keepdim=True)
+        num, den = self._num_den(x)
+        if den is None:  # a flat strong partition: the total strength is 1
+            return torch.where(poison == 0, num, self.default)
+        return self._ratio(num, den + poison, self.default)
+
+    def _num_den(self, x: Tensor) -> tuple[Tensor, Tensor | None]:
+        """The final weighted average's numerator ``[N, O]`` and denominator (None: it is 1)."""
         n = x.shape[0]
         z = x
         if self.has_groups:
@@ -181,11 +193,9 @@ class CompactFuzzy(nn.Module):
             w = w * self.rule_w
         if self.singleton:  # h_k = max over the rules concluding in set k; y = sum h z / sum h
             h = F.pad(w, (0, 1)).index_select(1, self.coa_idx).view(n, -1, self.coa_width).amax(-1)
-            return self._ratio(h @ self.Z, h @ self.Zs, self.default)
+            return h @ self.Z, h @ self.Zs
         if not self.hierarchy:
-            if self.partition:
-                return w @ self.Y
-            return self._ratio(w @ self.Y, w.sum(-1, keepdim=True), self.default)
+            return w @ self.Y, None if self.partition else w.sum(-1, keepdim=True)
         rc, kc = self.ctx_idx.shape
         pc = mu.index_select(1, self.ctx_idx.reshape(-1)).view(n, rc, kc)
         wc = pc.amin(-1) if self.context_tnorm == "min" else pc.prod(-1)
@@ -205,7 +215,7 @@ class CompactFuzzy(nn.Module):
             nb = bw.shape[1]
             c = self._ratio(w @ self.Yb, w @ self.S, self.beh_default)  # [N, NB * O]
             fused = torch.bmm(bw.unsqueeze(1), c.view(n, nb, self.num_outputs)).squeeze(1)
-        return self._ratio(fused, bw.sum(-1, keepdim=True), self.default)
+        return fused, bw.sum(-1, keepdim=True)
 
 
 def _partition(c) -> bool:

@@ -302,3 +302,25 @@ def test_p4_exported_ensembles_equal_the_live_frozen_ensembles(tmp_path, monkeyp
         sim.step(torch.rand(config.runs, 2, generator=g) * 0.3 - 0.05)
     assert compared == 40 * config.runs
     assert len(seen) > 1, "the wheel speeds never changed: nothing was compared"
+
+
+def test_non_finite_inputs_give_the_default_in_every_exported_form(tmp_path):
+    """As the modules do: a sample with a NaN or +-inf entry fires nothing (default output)."""
+    tri = [triangle(f"s{k}", (k - 1) / 4, k / 4, (k + 1) / 4) for k in range(5)]
+    a, b = Variable("a", tri, (0, 1)), Variable("b", tri, (0, 1))
+    u = Variable("u", [triangle(f"o{k}", (k - 1) / 4, k / 4, (k + 1) / 4) for k in range(5)], (0, 1))
+    text = "\n".join(f"IF a IS s{i} AND b IS s{j} THEN u IS o{(i + j) % 5}" for i in range(5) for j in range(5))
+    flat = {d: FuzzyController([a, b], [u], parse_rules(text, [a, b], [u]), tnorm="product", defuzz=d, default=0.7)
+            for d in ("weighted_average", "singleton_coa")}
+    cases = {"hflc": (learned_hflc(), sensors(6)), **{d: (c, torch.rand(6, 2)) for d, c in flat.items()}}
+    for name, (policy, x) in cases.items():
+        x[1, 0], x[2, -1], x[3, 0], x[3, -1] = float("nan"), float("inf"), -float("inf"), 0.5
+        with torch.no_grad():
+            want = policy(x)
+            assert torch.isfinite(want).all() and (want[1] == want[2]).all(), name
+            torch.testing.assert_close(compact(snapshot(policy))(x), want, rtol=0, atol=1e-6, msg=name)
+            prog = to_torchscript(policy, example=x[:2])
+            torch.testing.assert_close(prog(x), want, rtol=0, atol=1e-6, msg=name)
+            to_exported(policy, tmp_path / f"{name}.pt2", example=x[:2])
+            got = load_exported(tmp_path / f"{name}.pt2").module()(x)
+            torch.testing.assert_close(got, want, rtol=0, atol=1e-6, msg=name)
