@@ -7,13 +7,20 @@ triangular sets each, 25 rules (full grid), 1 output with 5 triangular sets. Var
 * ``coa``      -- min t-norm, centre of area over max-aggregated singletons;
 * ``centroid`` -- Mamdani max-min, centroid over the output universe (fuzzyrl: exact).
 
-fuzzyrl runs as the torch module (eager, differentiable) and as the Warp kernel
-(:class:`fuzzyrl.fuzzy.kernel.ControllerKernel`, inference only), on one CPU thread. Each peer runs its
-fastest path (pyfuzzylite and scikit-fuzzy on numpy arrays; simpful per sample). Slow peers are
-timed on a capped number of samples and their samples/s used for the ratio at larger batches.
-Errors are the max deviation from the exact outputs on the reference's 200 random points.
+fuzzyrl runs as the torch module (eager, differentiable, ``fuzzyrl-torch``) and as
+:class:`fuzzyrl.fuzzy.kernel.ControllerKernel` (inference only): its Warp backend
+(``fuzzyrl-kernel``) and, on the CPU, its native C backend (``fuzzyrl-native``), on one CPU
+thread. At each batch the fuzzyrl paths -- and pyfuzzylite, from batch 1e5, on its capped batch --
+are timed in turn over ``--rounds`` rounds (interleaved, so a change in the machine's load hits
+them alike) and the median of the rounds is reported; the ``x_pyfuzzylite`` ratio at those batches
+uses the pyfuzzylite rate of the same rounds. ``*.step`` rows are the control-loop call at batch
+1, timed as loops of 2 000 calls (no per-call timer overhead). Each peer runs its fastest path
+(pyfuzzylite and scikit-fuzzy on numpy arrays; simpful per sample). Slow peers are timed on a
+capped number of samples and their samples/s used for the ratio at larger batches. Errors are
+the max deviation from the exact outputs on the reference's 200 random points. The load average
+is recorded before and after.
 
-    python benchmarks/fuzzy_inference.py [--json] [--quick] [--device cuda]
+    python benchmarks/fuzzy_inference.py [--json] [--quick] [--device cuda] [--rounds 3]
     fuzzyrl bench fuzzy
 """
 
@@ -33,8 +40,10 @@ import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # machine.py, when run by `fuzzyrl bench`
 
 from fuzzy_cases import reference_controller, reference_data  # noqa: E402
+from machine import cpu_name, load  # noqa: E402
 
 VARIANTS = {"height": "ts0_prod", "coa": "singleton_coa", "centroid": "mamdani_centroid"}
 
@@ -51,6 +60,29 @@ def timeit(fn, min_time=0.3, max_reps=10_000, warmup=1):
         times.append(dt)
         total += dt
     return statistics.median(times)
+
+
+def interleaved(fns, rounds=3, **kw):
+    """Median over ``rounds`` of :func:`timeit` for each of ``fns`` (a dict), timed in turn."""
+    per = {k: [] for k in fns}
+    for _ in range(rounds):
+        for k, fn in fns.items():
+            per[k].append(timeit(fn, **kw))
+    return {k: statistics.median(v) for k, v in per.items()}
+
+
+def loop_latency(fns, rounds=3, n=2000):
+    """Seconds per call of each of ``fns``: loops of ``n`` calls, timed in turn, median of rounds."""
+    per = {k: [] for k in fns}
+    for fn in fns.values():
+        fn()
+    for _ in range(rounds):
+        for k, fn in fns.items():
+            t = time.perf_counter()
+            for _ in range(n):
+                fn()
+            per[k].append((time.perf_counter() - t) / n)
+    return {k: statistics.median(v) for k, v in per.items()}
 
 
 def inputs(n, gen):
@@ -301,6 +333,7 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="small batches and caps (a smoke run)")
     ap.add_argument("--device", default="cpu", help="cpu or cuda (GPU: fuzzyrl only, batches up to 1e7)")
     ap.add_argument("--threads", type=int, default=1, help="torch threads (the goals are per CPU core)")
+    ap.add_argument("--rounds", type=int, default=3, help="interleaved timing rounds per batch (median reported)")
     ap.add_argument("--general", action="store_true",
                     help="only the general-engine rows: Bell/Sigmoid Mamdani and TSK-1 at batch 1e5")
     args = ap.parse_args(argv)
@@ -317,10 +350,15 @@ def main(argv=None):
     if args.quick:
         caps = {k: min(v, 1000) for k, v in caps.items()} | {"simpful": 5}
     dev = torch.device(args.device)
+    from fuzzyrl.fuzzy import native
     from fuzzyrl.fuzzy.kernel import ControllerKernel
 
-    results = {"machine": platform.node(), "cpu": platform.processor() or platform.machine(), "torch": torch.__version__,
-               "threads": args.threads, "device": str(dev), "date": time.strftime("%Y-%m-%d"), "rows": []}
+    results = {"machine": platform.node(), "cpu": cpu_name(), "torch": torch.__version__,
+               "threads": args.threads, "device": str(dev), "date": time.strftime("%Y-%m-%d"),
+               "load_average": load(), "rows": []}
+    use_native = dev.type == "cpu" and native.native_available()
+    if dev.type == "cpu" and not use_native:
+        print(f"fuzzyrl-native: unavailable ({native.native_error()})", file=sys.stderr)
     if dev.type == "cuda":
         results["gpu"] = torch.cuda.get_device_name(dev)
 
@@ -353,70 +391,94 @@ def main(argv=None):
         peer_rate[(name, variant)] = cap / dt
         add(impl=name, variant=variant, batch=cap, samples_per_s=cap / dt, latency_us=lat * 1e6, max_error=err)
 
-    # fuzzyrl
+    # fuzzyrl: per batch, every path (and pyfuzzylite from 1e5) timed in turn, median of rounds
+    rounds = args.rounds if not args.quick else 1
     for variant, ref_name in VARIANTS.items():
         exact = torch.tensor(d["random_check"]["exact"][ref_name])
         module = reference_controller(ref_name).to(dev)
-        kernel = ControllerKernel(module, device=dev)
+        impls = {"fuzzyrl-torch": module, "fuzzyrl-kernel": ControllerKernel(module, device=dev, backend="warp")}
+        if use_native:
+            impls["fuzzyrl-native"] = ControllerKernel(module, device=dev, backend="native")
         xr = torch.tensor(ref_x, dtype=torch.float32, device=dev)
         with torch.no_grad():
-            errs = {"torch": (module(xr)[:, 0].cpu() - exact).abs().max().item(),
-                    "kernel": (kernel(xr)[:, 0].cpu() - exact).abs().max().item()}
+            errs = {impl: (fn(xr)[:, 0].cpu() - exact).abs().max().item() for impl, fn in impls.items()}
+        py = peers.get(("pyfuzzylite", variant))
+        py_cap = caps["pyfuzzylite-centroid" if variant == "centroid" else "pyfuzzylite"]
         bl = batches if dev.type == "cpu" else [1, 100_000, 1_000_000, 10_000_000]
-        for impl, fn in (("fuzzyrl-torch", module), ("fuzzyrl-kernel", kernel)):
-            for b in bl:
-                x = torch.tensor(inputs(b, gen), dtype=torch.float32, device=dev)
-
+        for b in bl:
+            x = torch.tensor(inputs(b, gen), dtype=torch.float32, device=dev)
+            fns = {}
+            for impl, fn in impls.items():
                 def call(fn=fn, x=x):
                     with torch.no_grad():
                         fn(x)
                     if dev.type == "cuda":
                         torch.cuda.synchronize()
 
-                dt = timeit(call, min_time=0.3 if b < 100_000 else 1.0, max_reps=2000 if b == 1 else 20)
-                row = dict(impl=impl, variant=variant, batch=b, samples_per_s=b / dt,
-                           max_error=errs[impl.split("-")[1]])
+                fns[impl] = call
+            n_py = min(b, py_cap)
+            if py is not None and b >= 100_000:
+                x_py = inputs(n_py, gen)
+                fns["pyfuzzylite"] = lambda py=py, x_py=x_py: py(x_py)
+            dts = interleaved(fns, rounds, min_time=0.3 if b < 100_000 else 1.0, max_reps=2000 if b == 1 else 20)
+            py_rate = n_py / dts.pop("pyfuzzylite") if "pyfuzzylite" in dts else None
+            for impl, dt in dts.items():
+                row = dict(impl=impl, variant=variant, batch=b, samples_per_s=b / dt, max_error=errs[impl])
                 if b == 1:
                     row["latency_us"] = dt * 1e6
                 for (pname, pvar), rate in peer_rate.items():
                     if pvar == variant and b >= 1000:
+                        rate = py_rate if (pname == "pyfuzzylite" and py_rate is not None) else rate
                         row[f"x_{pname}"] = (b / dt) / rate
+                if py_rate is not None:
+                    row["pyfuzzylite_per_s"] = py_rate  # measured in the same rounds
                 add(**row)
-                if impl == "fuzzyrl-kernel" and b == 1:  # the control-loop call: no no_grad, no copy out
+            if b == 1:  # the control-loop call: no no_grad, no copy out, loops of 2000 calls
+                steps = {}
+                for impl, fn in impls.items():
+                    if impl == "fuzzyrl-torch":
+                        continue
 
-                    def step(x=x, kernel=kernel):
+                    def step(x=x, kernel=fn):
                         kernel.step(x)
                         if dev.type == "cuda":
                             torch.cuda.synchronize()
 
-                    dt = timeit(step, min_time=0.3, max_reps=2000)
-                    add(impl="fuzzyrl-kernel.step", variant=variant, batch=1, samples_per_s=1 / dt,
-                        latency_us=dt * 1e6, max_error=errs["kernel"])
+                    steps[impl + ".step"] = step
+                for impl, dt in loop_latency(steps, rounds).items():
+                    add(impl=impl, variant=variant, batch=1, samples_per_s=1 / dt, latency_us=dt * 1e6,
+                        max_error=errs[impl[: -len(".step")]])
         # population: P = 64 controllers x B = 4096 inputs
         pop = reference_controller(ref_name, batch_shape=(64,)).to(dev)
-        pk = ControllerKernel(pop, device=dev)
+        pimpls = {"fuzzyrl-torch": pop, "fuzzyrl-kernel": ControllerKernel(pop, device=dev, backend="warp")}
+        if use_native:
+            pimpls["fuzzyrl-native"] = ControllerKernel(pop, device=dev, backend="native")
         xp = torch.tensor(inputs(64 * 4096, gen), dtype=torch.float32, device=dev).reshape(64, 4096, 2)
-        for impl, fn in (("fuzzyrl-torch", pop), ("fuzzyrl-kernel", pk)):
+        fns = {}
+        for impl, fn in pimpls.items():
             def call(fn=fn, xp=xp):
                 with torch.no_grad():
                     fn(xp)
                 if dev.type == "cuda":
                     torch.cuda.synchronize()
 
-            dt = timeit(call, min_time=1.0, max_reps=20)
+            fns[impl] = call
+        for impl, dt in interleaved(fns, rounds, min_time=1.0, max_reps=20).items():
             add(impl=impl + " P=64", variant=variant, batch=64 * 4096, samples_per_s=64 * 4096 / dt)
 
+    results["load_after"] = load()
     if args.json:
         print(json.dumps(results, indent=1))
     else:
         print(f"# fuzzy inference, {results['date']}, {results['cpu']}, torch {results['torch']}, "
-              f"{args.threads} thread(s), device {results['device']}" + (f" ({results['gpu']})" if "gpu" in results else ""))
-        print(f"{'impl':<22}{'variant':<10}{'batch':>10}{'samples/s':>14}{'latency us':>12}{'max err':>10}  ratios")
+              f"{args.threads} thread(s), device {results['device']}" + (f" ({results['gpu']})" if "gpu" in results else "")
+              + f", load average {results['load_average']} before, {results['load_after']} after")
+        print(f"{'impl':<24}{'variant':<10}{'batch':>10}{'samples/s':>14}{'latency us':>12}{'max err':>10}  ratios")
         for r in results["rows"]:
             ratios = "  ".join(f"{k[2:]} {v:,.0f}x" for k, v in r.items() if k.startswith("x_"))
             lat = f"{r['latency_us']:.1f}" if "latency_us" in r else ""
             err = f"{r['max_error']:.1e}" if "max_error" in r else ""
-            print(f"{r['impl']:<22}{r['variant']:<10}{r['batch']:>10,}{r['samples_per_s']:>14,.0f}{lat:>12}{err:>10}  {ratios}")
+            print(f"{r['impl']:<24}{r['variant']:<10}{r['batch']:>10,}{r['samples_per_s']:>14,.0f}{lat:>12}{err:>10}  {ratios}")
     return results
 
 
