@@ -47,20 +47,6 @@ class FuzzyOutput(NamedTuple):
     """``[*P, *B]`` bool: at least one rule fired (else ``output`` is the default)."""
 
 
-def _finite_samples(x: Tensor) -> tuple[Tensor, Tensor]:
-    """``x: [..., I]`` -> (``x`` with non-finite samples zeroed, ``finite [...]`` bool).
-
-    Non-finite entries are evaluated at 0 (so nothing non-finite reaches the membership maths or
-    its backward pass) and the caller masks the whole sample out. No host sync. ``0 * x`` is 0
-    for a finite entry and NaN for NaN or +-inf, so one matrix-vector product with ones flags a
-    sample: 4-8x faster on CPU than ``isfinite(x).all(-1)``, a reduction over a short last dim
-    (0.2 vs 0.8 ms at N = 1e5, I = 2; 0.4 vs 3.3 ms at I = 7).
-    """
-    flat = x.detach().reshape(-1, x.shape[-1])
-    finite = torch.mv(flat * 0, flat.new_ones(flat.shape[-1])).eq(0).reshape(x.shape[:-1])
-    return torch.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0), finite
-
-
 class FuzzyController(nn.Module):
     """A fuzzy controller: fuzzify, fire rules, defuzzify.
 
@@ -302,7 +288,7 @@ class FuzzyController(nn.Module):
                 f"input must be [*batch_shape={tuple(P)}, ..., I={self.num_inputs}], got {tuple(x.shape)}"
             )
         b_shape = x.shape[len(P) : -1]
-        x, finite = _finite_samples(x.reshape(*P, -1, self.num_inputs))  # [*P, N, I], [*P, N]
+        x, finite = inference.finite_samples(x.reshape(*P, -1, self.num_inputs))  # [*P, N, I], [*P, N]
         mu = self.input_sets(x)  # [*P, N, I, M]
         w = inference.firing_strength(
             mu, self.antecedents, None if self._unit_weights else self.rule_weights, self.tnorm
@@ -348,7 +334,7 @@ class FuzzyController(nn.Module):
         if x.dim() < len(P) + 1 or x.shape[-1] != self.num_inputs or x.shape[: len(P)] != P:
             return self.infer(x).output  # let infer() raise the error
         b_shape = x.shape[len(P) : -1]
-        x, finite = _finite_samples(x.reshape(*P, -1, self.num_inputs))
+        x, finite = inference.finite_samples(x.reshape(*P, -1, self.num_inputs))
         mu = self.input_sets(x)  # [*P, N, I, M]
         out, _ = inference.grid_weighted_average(mu, self._grid_sizes, self.rule_outputs(), self.default,
                                                  population=len(P) > 0)

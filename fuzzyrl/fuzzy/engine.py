@@ -68,6 +68,7 @@ from .engine_spec import (
     TermSpec,
 )
 from .function import Formula, parse_formula
+from .inference import finite_samples
 
 __all__ = [
     "TermSpec", "InputSpec", "OutputSpec", "Proposition", "RuleSpec", "BlockSpec",
@@ -622,6 +623,11 @@ class FuzzyEngine(nn.Module):
 
         ``update_state``: store each member's last row of outputs in ``previous [*P, O]``
         (lock-previous outputs).
+
+        A row with any NaN or +-inf input is a row where nothing fires: every output is NaN
+        before ``default`` and lock-previous apply (so it is the output's ``default``, or
+        NaN where the file says ``default: nan``, as fuzzylite), and it gives zero gradient to
+        every parameter (the row is evaluated at 0 and masked; no host sync).
         """
         if x.shape[-1] != self.num_inputs:
             raise ValueError(f"input must be [..., I={self.num_inputs}], got {tuple(x.shape)}")
@@ -631,6 +637,7 @@ class FuzzyEngine(nn.Module):
         lead = x.shape[:-1]
         n_p = math.prod(P) if len(P) else 1
         x = x.reshape(n_p, -1, self.num_inputs).to(self.raw_params.dtype)
+        x, finite = finite_samples(x)  # a row with NaN / +-inf: no output, no gradient
         params = self._flat(self.params, 3)  # [P', 1, V, M, K]
         height = self._flat(self.height, 2)  # [P', 1, V, M]
         n_in = self.num_inputs
@@ -649,6 +656,7 @@ class FuzzyEngine(nn.Module):
                 y = self._integral(o, d, params, height)
             else:
                 y = self._weighted(o, d, env, params, height)
+            y = torch.where(finite, y, math.nan)
             if out.lock_previous:
                 y = lock_previous(y[..., None], previous[:, o : o + 1])[..., 0]
             if not math.isnan(out.default):

@@ -167,12 +167,18 @@ class _Sec:
 
 
 def _read(source: str | os.PathLike) -> str:
-    if isinstance(source, os.PathLike):
-        return Path(source).read_text()
-    if "\n" in source or source.lstrip().startswith("["):
+    """FIS text from text or a path; files must be UTF-8 (a byte-order mark is skipped)."""
+    from .fll_syntax import FllError, _read_file
+
+    if isinstance(source, str):
+        source = source.removeprefix("\ufeff")
+    if not isinstance(source, os.PathLike) and ("\n" in source or source.lstrip().startswith("[")):
         return source
-    if Path(source).is_file():
-        return Path(source).read_text()
+    if isinstance(source, os.PathLike) or Path(source).is_file():
+        try:
+            return _read_file(Path(source))
+        except FllError as err:
+            raise FisError(str(err).removeprefix("FLL: ")) from None
     raise FileNotFoundError(f"load_fis: no such file {source!r} (pass FIS text or a path)")
 
 

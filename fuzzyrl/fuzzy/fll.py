@@ -99,12 +99,14 @@ from .fll_syntax import (
     FllError,
     _boolean,
     _Entry,
+    _finite_in,
     _float,
     _name,
     _parse_rule,
     _parse_sections,
     _range,
     _read,
+    _resolution,
     _Section,
     _term,
     _term_index,
@@ -201,7 +203,7 @@ def _controller(sections, dtype, centroid, resolution, options) -> FuzzyControll
         seen[s.name] = s
 
     inputs = [_input_variable(s) for s in ins]
-    outputs, defaults, defuzz, grid_points = _output_variables(outs)
+    outputs, defaults, defuzz, grid_points = _output_variables(outs, dtype)
     antecedents, consequents, weights, tnorm = _rules(blocks, inputs, outputs, defuzz)
 
     # the controller
@@ -215,10 +217,15 @@ def _controller(sections, dtype, centroid, resolution, options) -> FuzzyControll
         consequents=torch.tensor(consequents, dtype=torch.long),
         weights=torch.tensor(weights, dtype=torch.float64),
     )
-    flc = FuzzyController(
-        inputs, outputs, rules, tnorm=tnorm, defuzz=defuzz, centroid=centroid,
-        resolution=resolution, default=defaults, dtype=dtype, **options,
-    )  # fmt: skip
+    try:
+        flc = FuzzyController(
+            inputs, outputs, rules, tnorm=tnorm, defuzz=defuzz, centroid=centroid,
+            resolution=resolution, default=defaults, dtype=dtype, **options,
+        )  # fmt: skip
+    except mf.MembershipError:
+        raise
+    except ValueError as err:  # e.g. names that differ only in case (FLL names are case-sensitive)
+        raise FllError(f"not a FuzzyController: {err}") from None
     return flc
 
 
@@ -242,7 +249,7 @@ def _input_variable(s: _Section) -> Variable:
     return _variable(s, [_term(t, None)[0] for t in s.terms], _range(s))
 
 
-def _output_variables(outs: list[_Section]) -> tuple[list[Variable], list[float], str, list[int]]:
+def _output_variables(outs: list[_Section], dtype: torch.dtype) -> tuple[list[Variable], list[float], str, list[int]]:
     """The ``OutputVariable`` sections: variables, defaults, the one defuzzifier of them all, and
     the grid points each Centroid asks for."""
     modes: list[str] = []
@@ -271,13 +278,7 @@ def _output_variables(outs: list[_Section]) -> tuple[list[Variable], list[float]
         if dz_name == "Centroid":
             if len(dz_args) > 1:
                 s.fail("defuzzifier", "Centroid takes one resolution", "Centroid")
-            n = (
-                int(_float(dz_args[0], s.keys["defuzzifier"], "Centroid resolution"))
-                if dz_args
-                else 1000
-            )
-            if n < 1:
-                s.fail("defuzzifier", "Centroid resolution must be positive", dz_args[0])
+            n = _resolution(dz_args[0], s.keys["defuzzifier"], "Centroid resolution") if dz_args else 1000
             grid_points.append(n + 1)
             if agg != "Maximum":
                 s.fail(
@@ -326,6 +327,7 @@ def _output_variables(outs: list[_Section]) -> tuple[list[Variable], list[float]
         default = _float(default_text, s.keys.get("default", _Entry("", s.line, s.text)), "default")
         if math.isinf(default):
             s.fail("default", "default must be finite or nan", default_text)
+        _finite_in(default, dtype, s.keys.get("default", _Entry("", s.line, s.text)), "default")
         if math.isnan(default):
             default = 0.0
         if _boolean(s, "lock-range", False):

@@ -27,7 +27,7 @@ from .engine import (
     RuleSpec,
     TermSpec,
 )
-from .fll_syntax import FllError, _boolean, _Entry, _float, _name, _Section
+from .fll_syntax import FllError, _boolean, _Entry, _finite_in, _float, _name, _resolution, _Section
 from .function import FormulaError, parse_formula
 
 __all__ = ["engine_from_sections"]
@@ -36,7 +36,7 @@ _HEDGES = norms.HEDGES
 _WORD = re.compile(r"\(|\)|[^\s()]+")
 
 
-def _term_spec(entry: _Entry, n_inputs: int) -> TermSpec:
+def _term_spec(entry: _Entry, n_inputs: int, dtype: torch.dtype = torch.float64) -> TermSpec:
     parts = entry.value.split()
     if len(parts) < 2:
         raise FllError("expected 'term: name Type parameters'", entry.line, None, entry.text)
@@ -54,7 +54,7 @@ def _term_spec(entry: _Entry, n_inputs: int) -> TermSpec:
         except FormulaError as err:
             raise FllError(f"term '{name}' (Function): {err}", entry.line, "Function", entry.text) from None
         return TermSpec(name, typ, (), 1.0, formula)
-    values = [_float(a, entry, f"term '{name}'") for a in args]
+    values = [_finite_in(_float(a, entry, f"term '{name}'"), dtype, entry, f"term '{name}': parameter") for a in args]
     height = 1.0
     if typ == "Linear":
         return TermSpec(name, typ, tuple(values))
@@ -228,7 +228,7 @@ def engine_from_sections(
             s.fail("enabled", f"variable '{s.name}' is disabled ('enabled: false' is not supported)", "enabled")
     n_in = len(ins)
     inputs = [
-        InputSpec(s.name, tuple(_term_spec(t, n_in) for t in s.terms), _range(s), _boolean(s, "lock-range", False))
+        InputSpec(s.name, tuple(_term_spec(t, n_in, dtype) for t in s.terms), _range(s), _boolean(s, "lock-range", False))
         for s in ins
     ]
     outputs = []
@@ -242,9 +242,7 @@ def engine_from_sections(
             if len(dz_args) > 1:
                 s.fail("defuzzifier", f"{dz_name} takes one resolution", dz_name)
             if dz_args:
-                resolution = int(_float(dz_args[0], s.keys["defuzzifier"], f"{dz_name} resolution"))
-                if resolution < 1:
-                    s.fail("defuzzifier", f"{dz_name} resolution must be positive", dz_args[0])
+                resolution = _resolution(dz_args[0], s.keys["defuzzifier"], f"{dz_name} resolution")
         elif dz_name in WEIGHTED:
             if dz_args and dz_args[0] not in ("Automatic", "TakagiSugeno", "Tsukamoto") or len(dz_args) > 1:
                 s.fail("defuzzifier", f"{dz_name} type '{' '.join(dz_args)}' is not one of "
@@ -255,9 +253,12 @@ def engine_from_sections(
                    f"(known: {', '.join(INTEGRAL + WEIGHTED)})", dz_name)  # fmt: skip
         agg = _norm(s, "aggregation", norms.SNORMS, "s-norm")
         default_text = s.get("default", "nan")
-        default = _float(default_text, s.keys.get("default", _Entry("", s.line, s.text)), "default")
+        default_entry = s.keys.get("default", _Entry("", s.line, s.text))
+        default = _finite_in(_float(default_text, default_entry, "default"), dtype, default_entry, "default")
+        if math.isinf(default):  # nan is fuzzylite's "no output" (the engine returns NaN there)
+            s.fail("default", "default must be finite or nan", default_text)
         outputs.append(OutputSpec(
-            s.name, tuple(_term_spec(t, n_in) for t in s.terms), _range(s), _boolean(s, "lock-range", False),
+            s.name, tuple(_term_spec(t, n_in, dtype) for t in s.terms), _range(s), _boolean(s, "lock-range", False),
             agg, dz_name, resolution, wtype, default, _boolean(s, "lock-previous", False),
         ))  # fmt: skip
     specs = []

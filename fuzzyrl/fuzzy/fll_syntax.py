@@ -12,6 +12,8 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import torch
+
 from . import membership as mf
 from .membership import Term, Variable
 
@@ -136,6 +138,29 @@ def _float(token: str, entry: _Entry, what: str) -> float:
         raise FllError(
             f"{what}: {token!r} is not a number", entry.line, token, entry.text
         ) from None
+
+
+MAX_RESOLUTION = 1_000_000
+"""largest integral-defuzzifier resolution a file may ask for (each is a grid of that many points
+per row)"""
+
+
+def _resolution(token: str, entry: _Entry, what: str) -> int:
+    """A defuzzifier resolution: a whole number in [1, MAX_RESOLUTION] (not nan, inf, 1e400)."""
+    value = _float(token, entry, what)
+    if not (math.isfinite(value) and value == int(value) and 1 <= value <= MAX_RESOLUTION):
+        raise FllError(
+            f"{what} must be a whole number in [1, {MAX_RESOLUTION}], got {token[:40]!r}",
+            entry.line, token[:40], entry.text[:200],
+        )  # fmt: skip
+    return int(value)
+
+
+def _finite_in(value: float, dtype: torch.dtype, entry: _Entry, what: str) -> float:
+    """Refuse a finite number that the parameter dtype cannot hold (``1e308`` is inf in float32)."""
+    if math.isfinite(value) and abs(value) > torch.finfo(dtype).max:
+        raise FllError(f"{what} {value!r} is not finite in {dtype}", entry.line, what, entry.text[:200])
+    return value
 
 
 def _boolean(section: _Section, key: str, default: bool) -> bool:
@@ -342,14 +367,30 @@ def _parse_rule(entry: _Entry):
 # --------------------------------------------------------------------------------------------
 
 
+def _read_file(path: Path) -> str:
+    """UTF-8 text of an FLL or FIS file (a byte-order mark is skipped); anything else an FllError."""
+    data = path.read_bytes()
+    if data[:2] in (b"\xff\xfe", b"\xfe\xff"):
+        raise FllError(f"{path}: the file is UTF-16; save it as UTF-8")
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as err:
+        raise FllError(
+            f"{path}: not UTF-8 text (byte 0x{data[err.start]:02x} at offset {err.start}); save it as UTF-8"
+        ) from None
+
+
 def _read(source: str | os.PathLike) -> str:
-    """FLL text from text or a path (a ``str`` without a newline that names a file, or PathLike)."""
+    """FLL text from text or a path (a ``str`` without a newline that names a file, or PathLike).
+
+    A leading byte-order mark is dropped (text editors on Windows write one)."""
     if isinstance(source, os.PathLike):
-        return Path(source).read_text()
+        return _read_file(Path(source))
+    source = source.removeprefix("\ufeff")
     if "\n" in source or _SECTION_START.match(source):
         return source
     if Path(source).is_file():
-        return Path(source).read_text()
+        return _read_file(Path(source))
     raise FileNotFoundError(f"load_fll: no such file {source!r} (pass FLL text or a path)")
 
 

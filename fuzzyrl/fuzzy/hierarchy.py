@@ -26,7 +26,7 @@ import torch
 from torch import Tensor, nn
 
 from . import inference
-from .controller import FuzzyController, _finite_samples
+from .controller import FuzzyController
 from .membership import MembershipFunctions, Variable, triangle
 from .rules import parse_rules
 
@@ -135,7 +135,7 @@ class HierarchicalController(nn.Module):
 
     def context_weights_of(self, x: Tensor) -> Tensor:
         """``x: [*P, *B, I] -> BW [*P, *B, NB]`` (0 for a sample with a non-finite entry)."""
-        x, finite = _finite_samples(x)
+        x, finite = inference.finite_samples(x)
         d = x[..., self.context_groups].amin(-1)  # [*P, *B, G]
         mu = self.context_sets(d)
         w = inference.firing_strength(mu, self.context_antecedents, self.context_weights, self.context_tnorm)

@@ -152,3 +152,44 @@ def test_input_names_differing_only_in_case_refused():
     with pytest.raises(ValueError, match=r"duplicate output names \['U', 'u'\]"):
         FuzzyController([a], [u, Variable("U", u.terms, (0, 1))], "IF x IS lo THEN u IS lo AND U IS lo")
     assert not math.isnan(FuzzyController([a], [u], "IF X IS lo THEN U IS lo")(torch.tensor([[0.5]])).item())
+
+
+_GENERAL = """Engine: e
+InputVariable: x
+  range: 0 1
+  term: LOW Ramp 1 0
+  term: HIGH Bell 0.8 0.3 2
+OutputVariable: y
+  range: 0 1
+  default: 0.25
+  aggregation: Maximum
+  defuzzifier: Centroid 200
+  term: A Triangle 0 0.2 0.6
+  term: B Triangle 0.4 0.8 1
+RuleBlock: r
+  conjunction: Minimum
+  implication: Minimum
+  activation: General
+  rule: if x is LOW then y is A
+  rule: if x is HIGH then y is B
+"""
+
+
+def test_general_engine_nonfinite_row_gives_default_and_no_gradient():
+    from fuzzyrl.fuzzy.fll import load_fll
+
+    eng = load_fll(_GENERAL, engine="general", learnable=True)
+    x = torch.tensor([[0.1], [0.7], [0.4]])
+    both = torch.cat([x, torch.tensor([[NAN], [INF]])])
+    out = eng(both)
+    assert out[3:].tolist() == [[0.25], [0.25]] and torch.equal(out[:3], eng(x))
+
+    def grads(inp):
+        eng.zero_grad()
+        (eng(inp) - 0.5).pow(2).sum().backward()
+        return [p.grad.clone() for p in eng.parameters() if p.grad is not None]
+
+    g_all, g_x = grads(both), grads(x)
+    assert g_all and all(torch.isfinite(g).all() for g in g_all) and any(g.abs().sum() > 0 for g in g_all)
+    for a, b in zip(g_all, g_x):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
