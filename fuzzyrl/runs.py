@@ -25,6 +25,7 @@ from __future__ import annotations
 import csv
 import io
 import os
+import sys
 import tempfile
 import time
 from collections.abc import Mapping
@@ -78,14 +79,31 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
     return atomic_write_bytes(path, text.encode("utf-8"))
 
 
+def _canonical(x: Any) -> Any:
+    """``x`` with fresh containers and interned strings: pickle's memo follows object identity,
+    so equal states built differently (a resumed run's loaded strings next to new ones) would
+    otherwise give different bytes."""
+    if isinstance(x, str):
+        return sys.intern(x)
+    if isinstance(x, Mapping):
+        return {_canonical(k): _canonical(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_canonical(v) for v in x]
+    if isinstance(x, tuple) and not hasattr(x, "_fields"):
+        return tuple(_canonical(v) for v in x)
+    return x
+
+
 def save_checkpoint(path: str | Path, state: Mapping[str, Any]) -> Path:
     """Save a checkpoint atomically.
 
     ``state`` may hold tensors, numbers, strings, lists, tuples and dicts of those: exactly what
     ``torch.load(weights_only=True)`` reads back, so loading a checkpoint can never run code.
+    Equal states give equal bytes (containers and strings are canonicalised first), so a resumed
+    run's checkpoints are byte-identical to an uninterrupted run's.
     """
     buffer = io.BytesIO()
-    torch.save(dict(state), buffer)
+    torch.save(_canonical(dict(state)), buffer)
     return atomic_write_bytes(path, buffer.getvalue())
 
 
