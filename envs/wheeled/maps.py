@@ -105,15 +105,17 @@ class Map:
     def __post_init__(self):
         # Normalise arrays (frozen dataclass: use object.__setattr__) and validate once, here,
         # so a Map built in code gets the same checks as one read from a file.
-        data = {
-            "name": self.name,
-            "segments": np.asarray(self.segments, dtype=np.float64).tolist(),
-            "start": np.asarray(self.start, dtype=np.float64).tolist(),
-            "exits": np.asarray(self.exits, dtype=np.float64).reshape(-1, 4).tolist(),
-        }
+        where = self.source or f"map {self.name!r}"
+        data = {"name": self.name}
+        for key in ("segments", "start", "exits"):
+            try:
+                value = np.asarray(getattr(self, key), dtype=np.float64)
+            except (OverflowError, TypeError, ValueError) as err:
+                raise MapError(f"{where}: field '{key}': not an array of finite numbers ({err})") from None
+            data[key] = (value.reshape(-1, 4) if key == "exits" else value).tolist()
         if self.goal is not None:
             data["goal"] = list(self.goal)
-        checked = _validate(data, where=self.source or f"map {self.name!r}")
+        checked = _validate(data, where=where)
         object.__setattr__(self, "segments", checked["segments"])
         object.__setattr__(self, "start", checked["start"])
         object.__setattr__(self, "exits", checked["exits"])

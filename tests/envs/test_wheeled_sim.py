@@ -656,3 +656,24 @@ def test_cpu_and_cuda_agree():
             torch.testing.assert_close(out["cuda"][f], out["cpu"][f], atol=1e-3, rtol=0)
         else:
             assert (out["cuda"][f] != out["cpu"][f]).float().mean() < 0.01, f
+
+
+@pytest.mark.parametrize("robot", [p1_robot(), p4_robot()], ids=["disc", "rect"])
+def test_body_overlap_matches_the_exact_footprint_oracle(robot):
+    """The start / teleport check (model.body_overlap) agrees with the oracle on 4000 random poses
+    in a random world (about half of them touching a wall)."""
+    from fuzzyrl.envs.wheeled.model import body_overlap
+
+    m = random_world(3)
+    rng = np.random.default_rng(4)
+    n = 4000
+    pose = torch.tensor(
+        np.concatenate([rng.uniform(0, 4, size=(n, 2)), rng.uniform(-3.2, 3.2, size=(n, 1))], 1),
+        dtype=torch.float32,
+    )
+    model = Model(m, n, robot=robot)
+    hit, clearance, _ = body_overlap(model.walls, model.wall_count, pose, tuple(model.geom), model.disc)
+    want = footprint_overlaps(model, pose)
+    assert 0.2 < float(want.float().mean()) < 0.95
+    assert int((hit != want).sum()) <= 2  # float32 rounding at exact contact
+    assert float(clearance.min()) >= 0
