@@ -24,6 +24,11 @@
  * vectorises it (structure of arrays in ``scratch``). scratch: NULL (allocated here) or
  * fz_scratch_len(ip, block) elements of the scalar type. Returns 0, or 1 when the scratch
  * could not be allocated.
+ *
+ * A sample with a NaN or +-inf input fires nothing (fired 0, the default output), as in the
+ * module: its inputs are evaluated at 0 and its total strength set to 0. Compiled with
+ * -fno-trapping-math (no traps are enabled, so no result changes), which lets GCC turn the
+ * compares below into vector min/max.
  */
 #ifndef FZ_T /* ========================================== first pass: headers, instantiations */
 
@@ -50,10 +55,11 @@ typedef struct {
     int64_t block;      /* samples per block (>= 1) */
 } fz_job;
 
-/* scratch scalars one call needs: x, memberships, strengths, total, heights, num, den, run */
+/* scratch scalars one call needs: x, memberships, strengths, total, heights, num, den, run,
+   finite */
 int64_t fz_scratch_len(const int32_t *ip, int64_t block) {
     int64_t rows = 1 + (int64_t)ip[H_IN] * ip[H_SETS] + ip[H_RULES] + 1
-                   + (int64_t)ip[H_OUT] * ip[H_TERMS] + 3;
+                   + (int64_t)ip[H_OUT] * ip[H_TERMS] + 4;
     return rows * block;
 }
 
@@ -108,12 +114,18 @@ static void NAME(block)(const T *restrict x, const int32_t *restrict ip, const T
     const int32_t *ant = ip + ip[H_ANT], *gauss = ip + ip[H_GAUSS];
     const T *rw = fp + ip[H_RW], *dflt = fp + ip[H_DEF];
     T *xi = sc, *mu = xi + S, *w = mu + n_mu * S, *tot = w + n_rules * S;
-    T *h = tot + S, *num = h + n_out * n_terms * S, *den = num + S, *run = den + S;
+    T *h = tot + S, *num = h + n_out * n_terms * S, *den = num + S, *run = den + S, *fin = run + S;
     const T *x0 = x + g0 * n_in;
 
-    /* memberships mu[k][s], k = i * M + m */
+    /* memberships mu[k][s], k = i * M + m; a non-finite input (v - v is NaN) reads as 0 */
+    for (int64_t s = 0; s < nb; s++) fin[s] = 1;
     for (int64_t i = 0; i < n_in; i++) {
-        for (int64_t s = 0; s < nb; s++) xi[s] = x0[s * n_in + i];
+        for (int64_t s = 0; s < nb; s++) {
+            const T v = x0[s * n_in + i];
+            const int ok = v - v == (T)0;
+            xi[s] = ok ? v : (T)0;
+            fin[s] = ok ? fin[s] : (T)0;
+        }
         for (int64_t m = 0; m < n_sets; m++) {
             const int64_t k = i * n_sets + m;
             T *restrict mk = mu + k * S;
@@ -155,6 +167,7 @@ static void NAME(block)(const T *restrict x, const int32_t *restrict ip, const T
             tot[s] += wr[s];
         }
     }
+    for (int64_t s = 0; s < nb; s++) tot[s] = fin[s] != 0 ? tot[s] : (T)0; /* fires nothing */
     if (fired)
         for (int64_t s = 0; s < nb; s++) fired[g0 + s] = tot[s] > 0;
     T *o0 = out + g0 * n_out;

@@ -96,8 +96,12 @@ def _infer(
     o_esf = fb + ip[_H_ESF]
     o_ecf = fb + ip[_H_ECF]
     o_gauss = ip[_H_GAUSS]
+    finite = int(1)  # a dynamic (mutable) Warp variable: a NaN/inf input fires nothing
     for i in range(n_in):
         xi = x[tid * n_in + i]
+        if not wp.isfinite(xi):
+            finite = 0
+            xi = 0.0
         for m in range(n_sets):
             k = i * n_sets + m
             rise = fp[o_ecr + k] + (xi - fp[o_ea + k]) * fp[o_esr + k]
@@ -124,6 +128,8 @@ def _infer(
         s = s * fp[rw + r]
         scratch[s_w + r] = s
         total += s
+    if finite == 0:
+        total = 0.0  # the default output, as the module gives a non-finite sample
     fired[tid] = wp.where(total > 0.0, 1, 0)
     mode = ip[_H_MODE]
     dflt = ip[_H_DEF]

@@ -213,3 +213,33 @@ def test_native_builds_into_an_empty_cache(tmp_path, monkeypatch):
     flc = reference_controller("ts0_min")
     x = random_inputs(flc, 100, 0)
     assert torch.allclose(ControllerKernel(flc, backend="native")(x), flc(x), atol=1e-6)
+
+
+@pytest.mark.parametrize("backend", ["warp", "native"])
+@pytest.mark.parametrize("defuzz", DEFUZZ)
+def test_nonfinite_sample_fires_nothing(backend, defuzz):
+    """As the module: a sample with a NaN/inf input gives the default and fired=False, even where
+    the rules that would fire do not read that input (don't-cares); the other samples are as before."""
+    if backend == "native" and not native.native_available():
+        pytest.skip("native kernel unavailable")
+    for seed in range(6):
+        flc = random_controller(seed, defuzz, "min", (2,))
+        kernel = ControllerKernel(flc, backend=backend)
+        x = random_inputs(flc, 300, seed)
+        gen = torch.Generator().manual_seed(seed)
+        bad = torch.rand(x.shape, generator=gen) < 0.1
+        vals = torch.tensor([float("nan"), float("inf"), -float("inf")])[torch.randint(0, 3, x.shape, generator=gen)]
+        x = torch.where(bad, vals, x)
+        with torch.no_grad():
+            ref = flc.infer(x)
+        out, fired = kernel.infer(x)
+        assert torch.equal(fired, ref.fired) and not fired[bad.any(-1)].any()
+        assert (out - ref.output).abs().max().item() <= 1e-6
+    # by hand: rule 1 reads only `a`, which is finite; `b` is NaN, so the sample still fires nothing
+    a = Variable("a", [mf.triangle("lo", 0, 1, 2), mf.right_shoulder("hi", 1, 2)], (0, 3))
+    b = Variable("b", [mf.triangle("lo", 0, 1, 2)], (0, 3))
+    u = Variable("u", [mf.triangle("down", -2, -1, 0), mf.triangle("up", 0, 1, 2)], (-2, 2))
+    flc = FuzzyController([a, b], [u], "IF a IS hi THEN u IS up\nIF b IS lo THEN u IS down", default=0.5,
+                          tnorm="min", defuzz=defuzz)
+    out, fired = ControllerKernel(flc, backend=backend).infer(torch.tensor([[2.5, float("nan")], [2.5, 5.0]]))
+    assert fired.tolist() == [False, True] and out[0, 0].item() == 0.5 and out[1, 0].item() != 0.5
