@@ -243,3 +243,17 @@ def test_nonfinite_sample_fires_nothing(backend, defuzz):
                           tnorm="min", defuzz=defuzz)
     out, fired = ControllerKernel(flc, backend=backend).infer(torch.tensor([[2.5, float("nan")], [2.5, 5.0]]))
     assert fired.tolist() == [False, True] and out[0, 0].item() == 0.5 and out[1, 0].item() != 0.5
+
+
+@needs_native
+@pytest.mark.parametrize("defuzz", DEFUZZ)
+def test_native_two_population_dims_and_batch_dims(defuzz):
+    """``batch_shape=(2, 3)`` on ``[2, 3, 4, 5, I]`` inputs, and a batch of 0."""
+    flc = random_controller(1, defuzz, "product", (2, 3))
+    kernel = ControllerKernel(flc, backend="native")
+    x = random_inputs(flc, 20, 1).reshape(2, 3, 4, 5, -1)
+    with torch.no_grad():
+        assert (kernel(x) - flc(x)).abs().max().item() <= 1e-6
+    assert kernel(x[:, :, :0]).shape == (2, 3, 0, 5, flc.num_outputs)
+    with pytest.raises(ValueError, match=r"input must be \[\*batch_shape=\(2, 3\), \.\.\., I="):
+        kernel(x[:1])
