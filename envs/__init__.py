@@ -2,17 +2,15 @@
 
 Nothing heavy is imported here: ``from fuzzyrl.envs import WheeledEnv`` loads the wheeled
 simulator (Warp, TorchRL) on first access, through the lazy table below. The Gymnasium ids
-``fuzzyrl/Wheeled-v0`` and ``fuzzyrl/Soccer-v0`` are registered here when ``gymnasium`` is
-already imported (see :mod:`fuzzyrl.envs.registration` for the other ways).
+``fuzzyrl/Wheeled-v0`` and ``fuzzyrl/Soccer-v0`` are registered by importing this package, before
+or after ``gymnasium`` (see :mod:`fuzzyrl.envs.registration`).
 """
 
 import importlib
-import sys
 
-from .registration import register_envs
+from .registration import register_envs, register_on_gymnasium_import
 
-if "gymnasium" in sys.modules:
-    register_envs()
+register_on_gymnasium_import()
 
 _LAZY = {
     "WheeledEnv": "fuzzyrl.envs.wheeled.env",

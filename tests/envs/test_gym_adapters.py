@@ -104,3 +104,26 @@ def test_soccer_vector_env_checks_actions_before_stepping():
         env.step(np.zeros(4, dtype=np.int64))
     obs, reward, term, trunc, _ = env.step(np.array([0.0, 1.0]))  # integral floats are commands
     assert reward.shape == (2,)
+
+
+def test_ids_registered_when_gymnasium_is_imported_after_fuzzyrl_envs():
+    code = (
+        "import sys, fuzzyrl.envs\n"
+        "assert 'gymnasium' not in sys.modules, 'import fuzzyrl.envs must not import gymnasium'\n"
+        "import gymnasium\n"
+        "assert 'fuzzyrl/Wheeled-v0' in gymnasium.registry and 'fuzzyrl/Soccer-v0' in gymnasium.registry\n"
+        "import gymnasium.spaces\n"  # the hook is gone after the first import
+        "assert not [f for f in sys.meta_path if type(f).__name__ == '_GymnasiumHook']\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_probing_for_gymnasium_does_not_use_up_the_hook():
+    code = (
+        "import importlib.util, sys, fuzzyrl.envs\n"
+        "assert importlib.util.find_spec('gymnasium') is not None\n"  # what TorchRL does on import
+        "assert 'gymnasium' not in sys.modules\n"
+        "import gymnasium\n"
+        "assert 'fuzzyrl/Wheeled-v0' in gymnasium.registry\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
