@@ -14,7 +14,8 @@ thread. At each batch the fuzzyrl paths -- and pyfuzzylite, from batch 1e5, on i
 are timed in turn over ``--rounds`` rounds (interleaved, so a change in the machine's load hits
 them alike) and the median of the rounds is reported; the ``x_pyfuzzylite`` ratio at those batches
 uses the pyfuzzylite rate of the same rounds. ``*.step`` rows are the control-loop call at batch
-1, timed as loops of 2 000 calls (no per-call timer overhead). Each peer runs its fastest path
+1, timed as loops of 2 000 calls (no per-call timer overhead), in wall-clock and in CPU time
+(``cpu_latency_us``: this process's CPU seconds per call, which a busy box does not inflate). Each peer runs its fastest path
 (pyfuzzylite and scikit-fuzzy on numpy arrays; simpful per sample). Slow peers are timed on a
 capped number of samples and their samples/s used for the ratio at larger batches. Errors are
 the max deviation from the exact outputs on the reference's 200 random points. The load average
@@ -72,17 +73,21 @@ def interleaved(fns, rounds=3, **kw):
 
 
 def loop_latency(fns, rounds=3, n=2000):
-    """Seconds per call of each of ``fns``: loops of ``n`` calls, timed in turn, median of rounds."""
+    """Seconds per call of each of ``fns``: loops of ``n`` calls, timed in turn, median of rounds.
+
+    Returns ``{name: (wall, cpu)}``: wall-clock and this process's CPU time per call (the CPU
+    time is what one core spends on a call; on a loaded box the wall clock also counts the
+    time the process waited for a core)."""
     per = {k: [] for k in fns}
     for fn in fns.values():
         fn()
     for _ in range(rounds):
         for k, fn in fns.items():
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             for _ in range(n):
                 fn()
-            per[k].append((time.perf_counter() - t) / n)
-    return {k: statistics.median(v) for k, v in per.items()}
+            per[k].append(((time.perf_counter() - t) / n, (time.process_time() - c) / n))
+    return {k: (statistics.median(a for a, _ in v), statistics.median(b for _, b in v)) for k, v in per.items()}
 
 
 def inputs(n, gen):
@@ -445,9 +450,9 @@ def main(argv=None):
                             torch.cuda.synchronize()
 
                     steps[impl + ".step"] = step
-                for impl, dt in loop_latency(steps, rounds).items():
+                for impl, (dt, cpu) in loop_latency(steps, rounds).items():
                     add(impl=impl, variant=variant, batch=1, samples_per_s=1 / dt, latency_us=dt * 1e6,
-                        max_error=errs[impl[: -len(".step")]])
+                        cpu_latency_us=cpu * 1e6, max_error=errs[impl[: -len(".step")]])
         # population: P = 64 controllers x B = 4096 inputs
         pop = reference_controller(ref_name, batch_shape=(64,)).to(dev)
         pimpls = {"fuzzyrl-torch": pop, "fuzzyrl-kernel": ControllerKernel(pop, device=dev, backend="warp")}
@@ -473,12 +478,13 @@ def main(argv=None):
         print(f"# fuzzy inference, {results['date']}, {results['cpu']}, torch {results['torch']}, "
               f"{args.threads} thread(s), device {results['device']}" + (f" ({results['gpu']})" if "gpu" in results else "")
               + f", load average {results['load_average']} before, {results['load_after']} after")
-        print(f"{'impl':<24}{'variant':<10}{'batch':>10}{'samples/s':>14}{'latency us':>12}{'max err':>10}  ratios")
+        print(f"{'impl':<24}{'variant':<10}{'batch':>10}{'samples/s':>14}{'latency us':>20}{'max err':>10}  ratios")
         for r in results["rows"]:
             ratios = "  ".join(f"{k[2:]} {v:,.0f}x" for k, v in r.items() if k.startswith("x_"))
             lat = f"{r['latency_us']:.1f}" if "latency_us" in r else ""
+            lat += f" ({r['cpu_latency_us']:.1f} cpu)" if "cpu_latency_us" in r else ""
             err = f"{r['max_error']:.1e}" if "max_error" in r else ""
-            print(f"{r['impl']:<24}{r['variant']:<10}{r['batch']:>10,}{r['samples_per_s']:>14,.0f}{lat:>12}{err:>10}  {ratios}")
+            print(f"{r['impl']:<24}{r['variant']:<10}{r['batch']:>10,}{r['samples_per_s']:>14,.0f}{lat:>20}{err:>10}  {ratios}")
     return results
 
 
