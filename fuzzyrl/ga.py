@@ -310,8 +310,8 @@ def mutate_gaussian(
     """
     _check_prob("pm", pm)
     sig = torch.as_tensor(sigma, dtype=x.dtype, device=x.device)
-    if bool((sig <= 0).any()):
-        raise ValueError(f"sigma: must be > 0, got {sigma}")
+    if not bool(((sig > 0) & torch.isfinite(sig)).all()):  # also refuses NaN
+        raise ValueError(f"sigma: must be > 0 and finite, got {sigma}")
     if relative:
         if low is None or high is None:
             raise ValueError("relative: sigma relative to the gene range needs both low and high")
@@ -496,8 +496,8 @@ class RealGAConfig:
     def __post_init__(self):
         _check_prob("pc", self.pc)
         _check_prob("pm", self.pm)
-        if not self.sigma > 0:
-            raise ValueError(f"sigma: must be > 0, got {self.sigma}")
+        if not (self.sigma > 0 and math.isfinite(self.sigma)):
+            raise ValueError(f"sigma: must be > 0 and finite, got {self.sigma}")
         if self.selection not in ("tournament", "roulette"):
             raise ValueError(
                 f"selection: must be 'tournament' or 'roulette', got {self.selection!r}"
@@ -506,8 +506,8 @@ class RealGAConfig:
             raise ValueError(f"crossover: must be 'blx' or 'arithmetic', got {self.crossover!r}")
         if int(self.tournament_size) < 1:
             raise ValueError(f"tournament_size: must be >= 1, got {self.tournament_size}")
-        if not self.alpha >= 0:
-            raise ValueError(f"alpha: must be >= 0, got {self.alpha}")
+        if not (self.alpha >= 0 and math.isfinite(self.alpha)):
+            raise ValueError(f"alpha: must be >= 0 and finite, got {self.alpha}")
         if int(self.elite) < 0:
             raise ValueError(f"elite: must be >= 0 (and < N), got {self.elite}")
 
@@ -549,6 +549,11 @@ def ga_offspring(
 
     Returns:
         ``[G, N, L]``: the ``e`` elites first, then the children.
+
+    Non-finite values: NaN or -inf fitness marks an individual invalid (defined: it is not
+    selected while a valid one exists); NaN or +-inf *genes*, NaN bounds and ``low > high`` are
+    refused with a :class:`ValueError` (a NaN gene would spread through crossover to the whole
+    population). The gene check is one host sync per generation.
     """
     if genes.dim() != 3:
         raise ValueError(f"genes: shape {tuple(genes.shape)} must be [G, N, L]")
@@ -558,6 +563,16 @@ def ga_offspring(
         shape = tuple(torch.as_tensor(bound).shape) if bound is not None else ()
         if shape not in ((), (1,), (L,)):
             raise ValueError(f"{name}: must be a scalar or [L] = [{L}], got shape {shape}")
+        if bound is not None and bool(torch.isnan(torch.as_tensor(bound)).any()):
+            raise ValueError(f"{name}: gene bounds must not be NaN, got {torch.as_tensor(bound).tolist()}")
+    if low is not None and high is not None and bool((torch.as_tensor(low) > torch.as_tensor(high)).any()):
+        raise ValueError(f"low, high: need low <= high per gene, got {torch.as_tensor(low).tolist()} > "
+                         f"{torch.as_tensor(high).tolist()}")
+    finite = torch.isfinite(genes)
+    if not bool(finite.all()):
+        g, n, gene = (int(v) for v in torch.nonzero(~finite)[0])
+        raise ValueError(f"genes: population {g}, individual {n}, gene {gene} is {float(genes[g, n, gene])} "
+                         "(genes must be finite)")
     e = int(config.elite)
     if not 0 <= e < N:
         raise ValueError(f"elite: must be in [0, N) = [0, {N}), got {e}")

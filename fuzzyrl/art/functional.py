@@ -168,8 +168,8 @@ def _as_param(
         raise ValueError(
             f"{name} must be a float or have one value per network ({n}), got {tuple(t.shape)}"
         )
-    if not bool(((t >= lo) & (t <= hi)).all()):
-        raise ValueError(f"{name} must lie in [{lo}, {hi}], got {t.tolist()[:8]}")
+    if not bool(((t >= lo) & (t <= hi) & torch.isfinite(t)).all()):
+        raise ValueError(f"{name} must lie in [{lo}, {hi}] and be finite, got {t.tolist()[:8]}")
     return t.contiguous()
 
 

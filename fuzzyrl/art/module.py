@@ -38,7 +38,10 @@ from .functional import (
     fuzzy_art_predict,
 )
 
-__all__ = ["FuzzyART"]
+__all__ = ["FuzzyART", "MEMORY_BUDGET"]
+
+MEMORY_BUDGET = 16 * 2**30
+"""most bytes of prototypes one :class:`FuzzyART` may allocate (16 GiB, the trainers' budget)"""
 
 
 class FuzzyART(nn.Module):
@@ -91,6 +94,13 @@ class FuzzyART(nn.Module):
                 raise ValueError(f"{name}: {value!r} is not one of {allowed}")
         if not dtype.is_floating_point:
             raise ValueError(f"dtype must be floating point, got {dtype}")
+        size = max(1, torch.Size(batch_shape).numel()) * 2 * int(num_inputs) * int(capacity)
+        nbytes = size * torch.empty((), dtype=dtype).element_size()
+        if nbytes > MEMORY_BUDGET:
+            raise ValueError(
+                f"capacity: {capacity} categories x {2 * int(num_inputs)} weights x {max(1, torch.Size(batch_shape).numel())} "
+                f"networks need {nbytes / 2**30:.4g} GiB of prototypes, more than the {MEMORY_BUDGET / 2**30:g} GiB allowed"
+            )
         self.num_inputs = int(num_inputs)
         self.capacity = int(capacity)
         self.batch_shape = torch.Size(batch_shape)

@@ -37,6 +37,8 @@ models above ``health_tol`` (default 1e-8 in float64, 1e-3 in float32). ``health
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import Tensor
 
@@ -55,6 +57,10 @@ from .functional import (
 from .hyperparameters import GPHyperparameters
 
 __all__ = ["SparseOnlineGP"]
+
+
+MEMORY_BUDGET = 16 * 2**30
+"""most bytes one :class:`SparseOnlineGP` may allocate for its ``[*P, S, S]`` state (16 GiB)"""
 
 
 class SparseOnlineGP(GPHyperparameters):
@@ -89,6 +95,13 @@ class SparseOnlineGP(GPHyperparameters):
             raise ValueError(f"output_dim must be an integer >= 1, got {output_dim!r}")
         if dtype not in (torch.float32, torch.float64):
             raise ValueError(f"dtype must be torch.float32 or torch.float64, got {dtype}")
+        models = max(1, torch.Size(batch_shape).numel())
+        nbytes = models * (2 * capacity**2 + capacity * (int(input_dim) + output_dim)) * (4 if dtype == torch.float32 else 8)
+        if nbytes > MEMORY_BUDGET:
+            raise ValueError(
+                f"capacity: {capacity} basis points x {models} models need {nbytes / 2**30:.4g} GiB "
+                f"(two [S, S] matrices each), more than the {MEMORY_BUDGET / 2**30:g} GiB allowed"
+            )
         if not (novelty_threshold >= 0.0):
             raise ValueError(f"novelty_threshold must be >= 0, got {novelty_threshold!r}")
         if not isinstance(health_every, int) or health_every < 0:
@@ -224,7 +237,8 @@ class SparseOnlineGP(GPHyperparameters):
             x: ``[*P, N, D]`` queries. include_noise: add ``s2`` (eq 6) or not (latent).
 
         Returns:
-            ``(mean [*P, N, O], var [*P, N])``.
+            ``(mean [*P, N, O], var [*P, N])``; NaN (with zero gradient) for a query row that
+            holds a NaN or +-inf.
         """
         if self.validate:
             if x.dim() != len(self.batch_shape) + 2 or tuple(x.shape[:-2]) != self.batch_shape \
@@ -234,8 +248,14 @@ class SparseOnlineGP(GPHyperparameters):
                                  f"got {list(x.shape)}")
         p, n = self.num_models, x.shape[-2]
         ls, s2 = self._flat()
-        mean, var = sogp_predict(self.state(), x.reshape(p, n, -1), ls, s2,
-                                 include_noise=include_noise)
+        # a query with NaN / +-inf gets NaN mean and variance and no gradient (no host sync):
+        # it is evaluated at 0 and masked, so it cannot poison the hyperparameters' gradients
+        q = x.reshape(p, n, -1)
+        finite = torch.mv((q.detach() * 0).reshape(p * n, -1), q.new_ones(q.shape[-1])).eq(0).reshape(p, n)
+        q = torch.nan_to_num(q, nan=0.0, posinf=0.0, neginf=0.0)
+        mean, var = sogp_predict(self.state(), q, ls, s2, include_noise=include_noise)
+        mean = torch.where(finite.unsqueeze(-1), mean, math.nan)
+        var = torch.where(finite, var, math.nan)
         return self._unflat(mean), self._unflat(var)
 
     def forward(self, x: Tensor) -> Tensor:
