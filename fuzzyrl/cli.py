@@ -173,6 +173,17 @@ def _preset_of(path: Path, module=None) -> tuple[str, dict]:
     return trainer, resolve_paths(preset, keys, path.parent)
 
 
+def _absolute_paths(module, config) -> None:
+    """Relative file paths in the config's ``PATH_KEYS`` (given on the command line, relative to
+    the working directory) made absolute, so the run's config.yaml works from any directory."""
+    def one(v):
+        return str(Path(v).resolve()) if isinstance(v, str) and v and Path(v).is_file() else v
+
+    for key in getattr(module, "PATH_KEYS", ()):
+        value = getattr(config, key)
+        setattr(config, key, [one(v) for v in value] if isinstance(value, list) else one(value))
+
+
 def _changed(a, b, prefix: str = "") -> list[str]:
     """Dotted keys whose values differ between two config dicts."""
     out = []
@@ -252,6 +263,7 @@ def cmd_train(args) -> int:
         trainer, preset = _preset_of(path)
         module = _trainer_module(trainer)
         config = _load(module, preset, args.overrides, path.name)  # everything checked: then the run directory
+        _absolute_paths(module, config)
         run = RunDir.create(path.stem, root=args.runs)
         atomic_write_text(run.config_path, f"# trainer: {trainer}\n" + config_to_yaml(config))
         atomic_write_text(run.path / "trainer.txt", trainer + "\n")

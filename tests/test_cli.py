@@ -51,3 +51,89 @@ def test_demo_writes_control_surfaces(tmp_path):
     out = run("demo", "--runs", str(tmp_path)).stdout
     png = Path(out.strip().split()[-1])
     assert png.is_file() and png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_version_and_help_stay_light():
+    assert run("--version").stdout.strip() == "fuzzyrl 0.1.0"
+    # cli.py itself imports neither torch nor warp for --help (fuzzyrl/__init__ is stood in for:
+    # it imports torch for the library API)
+    code = ("import importlib.util, sys, types\n"
+            "pkg = types.ModuleType('fuzzyrl'); pkg.__path__ = [sys.argv[1]]; sys.modules['fuzzyrl'] = pkg\n"
+            "spec = importlib.util.spec_from_file_location('fuzzyrl.cli', sys.argv[1] + '/cli.py')\n"
+            "m = importlib.util.module_from_spec(spec); sys.modules['fuzzyrl.cli'] = m; spec.loader.exec_module(m)\n"
+            "try:\n    m.main(['--help'])\nexcept SystemExit:\n    pass\n"
+            "print(sorted(k for k in sys.modules if k.split('.')[0] in ('torch', 'warp', 'torchrl')))\n")
+    out = subprocess.run([sys.executable, "-c", code, str(ROOT / "fuzzyrl")], capture_output=True, text=True,
+                         timeout=60)
+    assert "usage: fuzzyrl" in out.stdout and out.stdout.strip().endswith("[]"), out.stdout[-300:] + out.stderr
+
+
+def test_user_error_is_one_line_exit_2_and_debug_shows_the_traceback(tmp_path):
+    proc = run("train", "p1_smoke", "start_jitter=[nan,0.05]", "--runs", str(tmp_path), check=False)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert proc.stderr.strip().splitlines() == ["fuzzyrl: p1_smoke.yaml: start_jitter[0]: nan is not in [0, 10]"]
+    proc = run("--debug", "train", "p1_smoke", "start_jitter=[nan,0.05]", "--runs", str(tmp_path), check=False)
+    assert proc.returncode != 0 and "Traceback" in proc.stderr and "UserError" in proc.stderr
+    assert not list(tmp_path.iterdir())  # refused before the run directory was made
+
+
+@pytest.mark.parametrize("override", ["eval_maps=[nope]", "eval_steps=0", "seeds=1000000000", "maps=[]",
+                                      "trajectory_learners=-1", "log_every=0"])
+def test_no_run_directory_for_a_refused_config(tmp_path, monkeypatch, capsys, override):
+    from fuzzyrl import cli
+
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["train", "p1_smoke", override, "--runs", "runs"])
+    assert exit_.value.code == 2 and override.split("=")[0].split(".")[0] in capsys.readouterr().err
+    assert not (tmp_path / "runs").exists()
+
+
+def test_temporaries_cleaned_on_open_and_files_get_the_usual_mode(tmp_path):
+    import torch
+
+    from fuzzyrl.runs import RunDir, atomic_write_text, save_checkpoint
+
+    run = RunDir(tmp_path / "r")
+    atomic_write_text(run.config_path, "seeds: 1\n")
+    save_checkpoint(run.checkpoint_path(), {"x": torch.ones(2)})
+    left = [run.path / "checkpoints" / ".last.pt.k2j3.tmp", run.path / ".results.json.a1.tmp"]
+    for p in left:  # what a kill -9 mid-write leaves
+        p.write_bytes(b"partial")
+    keep = run.path / "notes.tmp"  # not one of ours: kept
+    keep.write_text("mine")
+    assert sorted(RunDir.open(run.path).remove_temporaries()) == []  # open() already removed them
+    assert not any(p.exists() for p in left) and keep.exists()
+    umask = os.umask(0o022)
+    os.umask(umask)
+    for p in (run.config_path, run.checkpoint_path()):
+        assert p.stat().st_mode & 0o777 == 0o666 & ~umask, (p, oct(p.stat().st_mode))
+
+
+def test_checkpoint_bytes_depend_only_on_the_state(tmp_path):
+    import torch
+
+    from fuzzyrl.runs import load_checkpoint, save_checkpoint
+
+    state = {"trials": [{"kind": "ga", "n": 1}], "t": torch.arange(3)}
+    save_checkpoint(tmp_path / "a.pt", state)
+    loaded = load_checkpoint(tmp_path / "a.pt")
+    loaded["trials"].append({"kind": "ga", "n": 2})  # loaded strings next to new ones
+    state["trials"].append({"kind": "g" + "a", "n": 2})
+    save_checkpoint(tmp_path / "b.pt", loaded)
+    save_checkpoint(tmp_path / "c.pt", state)
+    assert (tmp_path / "b.pt").read_bytes() == (tmp_path / "c.pt").read_bytes()
+
+
+def test_interpolation_never_reads_the_environment(tmp_path, monkeypatch):
+    from fuzzyrl.config import ConfigError, read_preset
+
+    monkeypatch.setenv("FUZZYRL_SECRET", "leaked")
+    for text in ("device: ${oc.env:FUZZYRL_SECRET}\n", "device: \\${oc.env:FUZZYRL_SECRET}\n",
+                 "device: ${oc.decode:'1'}\n", "a: ${${b}}\nb: oc.env:FUZZYRL_SECRET\n"):
+        (tmp_path / "c.yaml").write_text(text)
+        with pytest.raises(ConfigError, match="interpolation not allowed") as err:
+            read_preset(tmp_path / "c.yaml")
+        assert "leaked" not in str(err.value)
+    (tmp_path / "c.yaml").write_text("seed: 3\nfcs: {pm: 0.5}\nother: ${seed}\n")
+    assert read_preset(tmp_path / "c.yaml")["other"] == 3  # a reference to another key is fine

@@ -42,9 +42,10 @@ def test_train_writes_a_complete_run(trained):
         assert list(run.glob(pattern)), pattern
     res = json.loads((run / "results.json").read_text())
     assert res["learners_total"] == 3 and res["steps"] == 600
-    ev = res["evaluation"]["configs/maps/p1_right_turn.json"]
+    (ev,) = [v for k, v in res["evaluation"].items() if k.endswith("configs/maps/p1_right_turn.json")]  # recorded absolute
     # no learner escaped in 600 steps, so all three are evaluated, from 2 starts each
     assert res["success_rate"] == 0.0 and ev["learner_ids"] == [0, 1, 2] and ev["runs"] == 6
+    assert [x["escape_minutes"] for x in res["learners"]] == [None, None, None]  # never escaped: null, not -0.0017
     # half-learned rule bases crash in the turn (fixed seeds; measured): no run succeeds
     assert ev["collision_rate"] == 1.0 and ev["success_rate"] == 0.0
     rows = (run / "metrics.csv").read_text().splitlines()
@@ -55,8 +56,13 @@ def test_resume_gives_the_uninterrupted_result(trained, tmp_path):
     _, full = trained
     part = run_dir(cli("train", "configs/p1_smoke.yaml", "steps=300", "seeds=3", "checkpoint_every=300",
                        "eval_maps=[]", "--runs", str(tmp_path)))
-    cli("train", "configs/p1_smoke.yaml", "steps=600", "seeds=3", "checkpoint_every=300",
-        "eval_maps=[]", "--resume", str(part), "--runs", str(tmp_path))
+    # a finished run is continued only with --extend, which may raise its step budget
+    refused = subprocess.run([sys.executable, "-m", "fuzzyrl.cli", "train", "--resume", str(part), "steps=600"],
+                             cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert refused.returncode == 2 and "Traceback" not in refused.stderr
+    assert "steps: 600 differs from the run's 300" in refused.stderr, refused.stderr
+    cli("train", "--resume", str(part), "--extend", "steps=600")
+    assert "steps: 600" in (part / "config.yaml").read_text()
     a = torch.load(full / "checkpoints/last.pt", weights_only=True)["learner"]
     b = torch.load(part / "checkpoints/last.pt", weights_only=True)["learner"]
     assert torch.equal(a["consequents"], b["consequents"])
@@ -69,7 +75,11 @@ def test_eval_and_export_commands(trained):
     _, run = trained
     out = json.loads(cli("eval", str(run), "--map", "configs/maps/p1_right_turn.json", "--json"))
     assert set(out) >= {"success_rate", "collision_rate", "mean_distance_m", "repeatability"}
-    paths = cli("export", str(run)).split()
+    proc = subprocess.run([sys.executable, "-m", "fuzzyrl.cli", "export", str(run)], cwd="/", capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert "warning: no learner of" in proc.stderr and "exporting learner 0" in proc.stderr  # success rate 0
+    paths = proc.stdout.split()
     ts = next(p for p in paths if p.endswith(".pt"))
     policy = torch.jit.load(ts)
     from fuzzyrl.algorithms.online_fcs.hflc import p1_hflc, set_learned_consequents_
