@@ -49,7 +49,7 @@ import runpy
 import sys
 from pathlib import Path
 
-__all__ = ["main", "BENCHMARKS", "TRAINERS", "RUNTIME_KEYS", "UserError", "find_configs", "resolve_config"]
+__all__ = ["main", "BENCHMARKS", "TRAINERS", "RUNTIME_KEYS", "UserError", "UserExit", "find_configs", "resolve_config"]
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -70,6 +70,18 @@ change may change the rounding of what follows)"""
 
 class UserError(Exception):
     """An error in what the user gave (shown as one line, exit status 2, no traceback)."""
+
+
+class UserExit(SystemExit):
+    """What :func:`main` raises for a user error once its line is on stderr: exit status 2
+    (``code``), the line as ``str()`` (for callers of :func:`main` in process)."""
+
+    def __init__(self, message: str):
+        super().__init__(2)
+        self.message = message
+
+    def __str__(self) -> str:
+        return self.message
 
 BENCHMARKS = {
     "fuzzy": "fuzzy_inference.py",
@@ -492,14 +504,16 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as err:  # a message from a command (e.g. fuzzyrl sweep's checks)
         if args.debug or err.code is None or isinstance(err.code, int):
             raise
-        msg = str(err.code)
-        print(msg if msg.startswith("fuzzyrl") else f"fuzzyrl: {msg}", file=sys.stderr)
-        raise SystemExit(2) from None
+        msg = " ".join(str(err.code).split())
+        msg = msg if msg.startswith("fuzzyrl") else f"fuzzyrl: {msg}"
+        print(msg, file=sys.stderr)
+        raise UserExit(msg) from None
     except _user_errors() as err:
         if args.debug:
             raise
-        print(f"fuzzyrl: {' '.join(str(err).split())}", file=sys.stderr)
-        raise SystemExit(2) from None
+        msg = f"fuzzyrl: {' '.join(str(err).split())}"
+        print(msg, file=sys.stderr)
+        raise UserExit(msg) from None
 
 
 if __name__ == "__main__":
