@@ -208,19 +208,33 @@ def step_kernel(p: Params, s: SimState):
 CUDA_VARIANTS = ("plain", "unroll", "fast")
 """CUDA builds of the step. ``plain``: :data:`step_kernel` as on the CPU (loops not unrolled);
 ``unroll``: loops of up to 16 constant trips unrolled (per-object and per-substep values kept in
-registers rather than a GPU thread's local memory); ``fast``: ``unroll`` with CUDA fast math."""
+registers rather than a GPU thread's local memory); ``fast``: ``unroll`` with CUDA fast math.
+A build may be suffixed ``/B`` or ``/BxK`` (e.g. ``plain/128x4``): blocks of B threads and
+``__launch_bounds__(B, K)`` (registers capped so that K blocks fit on a multiprocessor)."""
 
 
 @functools.cache
 def cuda_step_kernel(variant: str = "plain"):
-    """The step kernel built for CUDA as ``variant`` (one of :data:`CUDA_VARIANTS`)."""
-    if variant not in CUDA_VARIANTS:
-        raise ValueError(f"variant: {variant!r} is not one of {CUDA_VARIANTS}")
-    if variant == "plain":
+    """The step kernel built for CUDA as ``variant`` (see :data:`CUDA_VARIANTS`)."""
+    name, _, bounds = variant.partition("/")
+    if name not in CUDA_VARIANTS:
+        raise ValueError(f"variant: {name!r} is not one of {CUDA_VARIANTS} (optionally /B or /BxK)")
+    if name == "plain" and not bounds:
         return step_kernel
-    options = MODULE_OPTIONS | {"max_unroll": 16, "fast_math": variant == "fast"}
+    options = dict(MODULE_OPTIONS)
+    if name != "plain":
+        options |= {"max_unroll": 16, "fast_math": name == "fast"}
+    kw = {}
+    if bounds:
+        b, _, k = bounds.partition("x")
+        try:
+            block, blocks = int(b), (int(k) if k else None)
+        except ValueError:
+            raise ValueError(f"variant: {variant!r}: expected NAME/B or NAME/BxK with integers") from None
+        options["block_dim"] = block
+        kw["launch_bounds"] = block if blocks is None else (block, blocks)
 
-    @wp.kernel(module="unique", module_options=options)
+    @wp.kernel(module="unique", module_options=options, **kw)
     def step_cuda(p: Params, s: SimState):
         field_step(wp.tid(), p, s)
 

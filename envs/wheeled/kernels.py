@@ -60,9 +60,9 @@ from .kernels_geometry import (
     capsule_toi,
     far_from,
     ray_hit,
+    ray_hit_rcp,
     rect_rotate_phase,
     rect_translation_toi,
-    ray_hit_rcp,
     wrap_pi,
 )
 from .kernels_tables import MAX_CLUSTERS, table_normal
@@ -74,6 +74,8 @@ __all__ = [
     "StateArrays",
     "step_kernel",
     "VARIANTS",
+    "parse_variant",
+    "bake_table",
     "reset_kernel",
     "STREAM_MOTION",
     "STREAM_SENSE",
@@ -174,25 +176,55 @@ DISC = 0
 RECT = 1
 
 
-VARIANTS = ("plain", "unroll", "fast")
-"""Builds of the step kernel. ``plain``: the CPU build (ray loops kept as loops over local
-arrays, which the C++ compiler vectorises; exact divisions). ``unroll`` (for CUDA): the ray loops
-unrolled (up to 64 trips), so each ray's best distance lives in a register and the ray table is read (warp-uniform
-loads) instead of copied into per-thread arrays that a GPU keeps in local memory. ``fast`` (the
-CUDA default): ``unroll`` plus one reciprocal per ray-wall test instead of two divisions
-(:func:`~.kernels_geometry.ray_hit_rcp`) and CUDA fast math (approximate division, sqrt, sin,
-cos; agreement with the CPU within the simulator's float tolerance, see
-``tests/envs/test_cuda_agreement.py``)."""
+VARIANTS = ("plain", "unroll", "rcp", "fast", "baked", "baked_rcp")
+"""Builds of the step kernel (the same physics). ``plain``: the CPU build (ray loops kept as
+loops over per-thread arrays, which the C++ compiler vectorises; exact divisions). For CUDA, where
+such arrays live in slow local memory: ``unroll`` unrolls the ray loops (up to 64 trips) and reads
+the ray table with warp-uniform loads; ``rcp`` adds one reciprocal per ray-wall test instead of
+two divisions (:func:`~.kernels_geometry.ray_hit_rcp`); ``fast`` adds CUDA fast math
+(approximate division, sqrt, sin, cos). ``baked`` compiles the ray table into the kernel (origins
+and directions become immediates, padding rays vanish) and keeps one running minimum per *sensor*
+rather than per ray, in registers, written once (exact: a minimum does not depend on the order);
+``baked_rcp`` adds the reciprocal. ``baked*`` needs the ``table`` argument.
+
+A build may be suffixed ``/B`` or ``/BxK`` (e.g. ``baked/128x4``): CUDA blocks of B threads and
+``__launch_bounds__(B, K)``, which caps the registers so that K blocks fit on a multiprocessor
+(the default, 256 threads and no bound, lets a 190-register kernel run one block, 12 % occupancy).
+"""
+
+
+def parse_variant(variant: str) -> tuple[str, int | None, int | None]:
+    """``"baked/128x4"`` -> ``("baked", 128, 4)``; ``"fast"`` -> ``("fast", None, None)``."""
+    name, _, bounds = variant.partition("/")
+    if name not in VARIANTS:
+        raise ValueError(f"variant: {name!r} is not one of {VARIANTS} (optionally /B or /BxK)")
+    if not bounds:
+        return name, None, None
+    b, _, k = bounds.partition("x")
+    try:
+        block, blocks = int(b), (int(k) if k else None)
+    except ValueError:
+        raise ValueError(f"variant: {variant!r}: expected NAME/B or NAME/BxK with integers") from None
+    if not 32 <= block <= 1024 or (blocks is not None and not 1 <= blocks <= 32):
+        raise ValueError(f"variant: {variant!r}: B must be in [32, 1024] and K in [1, 32]")
+    return name, block, blocks
 
 
 @functools.cache
 def step_kernel(
-    footprint: str, clusters: tuple[tuple[int, int], ...], variant: str = "plain"
+    footprint: str,
+    clusters: tuple[tuple[int, int], ...],
+    variant: str = "plain",
+    table: tuple | None = None,
 ):
     """The fused step kernel for ``footprint`` ("disc" or "rect") and a ray table split into
     ``clusters``: up to 4 ``(start, end)`` ranges of rays, each tested only against walls that
     touch its bounding box (see :func:`~.kernels_tables.ray_clusters`). ``variant``: one of
-    :data:`VARIANTS` (the same physics; ``plain`` on the CPU).
+    :data:`VARIANTS`, optionally with launch bounds (see there); ``plain`` on the CPU.
+
+    ``table`` (for ``baked*``): ``(rays, ray_sensor, ray_range, par0)`` as tuples of floats
+    (``rays`` of ``(ox, oy, dx, dy)`` rows, the model's ``[R, 4]`` ray table; ``par0`` each sensor's
+    max range), see :func:`bake_table`.
 
     Launch inputs: ``maps``, ``robot``, ``sensors``, ``state`` (the structs above), ``control``
     (``[N]`` wheel speeds, m/s), ``active`` (``[N]`` bool: the robots to advance),
@@ -201,21 +233,42 @@ def step_kernel(
     """
     if not 1 <= len(clusters) <= MAX_CLUSTERS:
         raise ValueError(f"clusters: expected 1 to {MAX_CLUSTERS} ray ranges, got {len(clusters)}")
-    if variant not in VARIANTS:
-        raise ValueError(f"variant: {variant!r} is not one of {VARIANTS}")
+    name, block, blocks = parse_variant(variant)
     foot = {"disc": DISC, "rect": RECT}[footprint]
-    local_table = variant == "plain"  # copy the ray table into per-thread arrays
-    ray_test = ray_hit_rcp if variant == "fast" else ray_hit
+    local_table = name == "plain"  # copy the ray table into per-thread arrays
+    baked = name.startswith("baked")
+    ray_test = ray_hit_rcp if name in ("rcp", "fast", "baked_rcp") else ray_hit
     options = {"max_unroll": 1}
-    if variant != "plain":
-        options = {"max_unroll": 64, "fast_math": variant == "fast"}
+    if name != "plain":
+        options = {"max_unroll": 64, "fast_math": name == "fast"}
+    kernel_kw = {}
+    if block is not None:
+        options["block_dim"] = block
+        kernel_kw["launch_bounds"] = block if blocks is None else (block, blocks)
     R = clusters[-1][1]
     G = len(clusters)
     padded = list(clusters) + [(R, R)] * (MAX_CLUSTERS - G)
     (c0s, c0e), (c1s, c1e), (c2s, c2e), (c3s, c3e) = padded
     vec_r = wp.types.vector(length=R, dtype=wp.float32)
+    # baked: per cluster, the real rays as (sensor, ox, oy, dx, dy); each sensor's start value
+    B0, B1, B2, B3, INIT, S = [], [], [], [], [0.0], 1
+    if baked:
+        if table is None:
+            raise ValueError(f"variant {variant!r} needs the ray table (see bake_table)")
+        rays, ray_sensor, ray_range, par0 = table
+        S = max(1, len(par0))
+        INIT = [float(v) for v in par0] or [0.0]
+        lists = []
+        for a, b in padded:
+            lists.append([(ray_sensor[r], *rays[r]) for r in range(a, b) if ray_sensor[r] >= 0])
+            for r in range(a, b):
+                if ray_sensor[r] >= 0:
+                    INIT[ray_sensor[r]] = min(INIT[ray_sensor[r]], ray_range[r])
+        B0, B1, B2, B3 = lists
+    nr0, nr1, nr2, nr3 = len(B0), len(B1), len(B2), len(B3)
+    vec_s = wp.types.vector(length=S, dtype=wp.float32)
 
-    @wp.kernel(module="unique", enable_backward=False, module_options=options)
+    @wp.kernel(module="unique", enable_backward=False, module_options=options, **kernel_kw)
     def step(
         maps: MapArrays,
         robot: RobotParams,
@@ -369,95 +422,169 @@ def step_kernel(
         # ---- 3: sensing at the new pose (in the body frame, where the ray table lives) ----
         c = wp.cos(th)
         s = wp.sin(th)
-        best = vec_r()
-        if wp.static(local_table):
-            ox = vec_r()
-            oy = vec_r()
-            dx = vec_r()
-            dy = vec_r()
-            for r in range(R):
-                ry = sensors.rays[r]
-                ox[r] = ry[0]
-                oy[r] = ry[1]
-                dx[r] = ry[2]
-                dy[r] = ry[3]
-                best[r] = sensors.ray_range[r]
+        if wp.static(baked):
+            # one running minimum per sensor, over the rays compiled into the kernel
+            sb = vec_s()
+            for j in range(S):
+                sb[j] = wp.static(INIT[j])
+            nbits = wp.int64(0)
+            for k in range(nw):
+                sg = maps.walls[m, k]
+                gap = aabb_gap(x, y, sg)
+                nbits = nbits | wp.where(
+                    (gap <= robot.near_r) and (k < 64), wp.int64(1) << wp.int64(k), wp.int64(0)
+                )
+                if gap > sensors.reach:
+                    continue
+                qx = sg[0] - x
+                qy = sg[1] - y
+                ax = c * qx + s * qy
+                ay = c * qy - s * qx
+                qx = sg[2] - x
+                qy = sg[3] - y
+                bx = c * qx + s * qy
+                by = c * qy - s * qx
+                lox = wp.min(ax, bx)
+                hix = wp.max(ax, bx)
+                loy = wp.min(ay, by)
+                hiy = wp.max(ay, by)
+                ex = bx - ax
+                ey = by - ay
+                if wp.static(nr0 > 0):
+                    if box_gap(lox, hix, loy, hiy, sensors.covers[0]) <= 0.0:
+                        for q in range(nr0):
+                            jj = wp.static(B0[q][0])
+                            sb[jj] = wp.static(ray_test)(
+                                sb[jj], ax - wp.static(B0[q][1]), ay - wp.static(B0[q][2]),
+                                ex, ey, wp.static(B0[q][3]), wp.static(B0[q][4]),
+                            )
+                if wp.static(nr1 > 0):
+                    if box_gap(lox, hix, loy, hiy, sensors.covers[1]) <= 0.0:
+                        for q in range(nr1):
+                            jj = wp.static(B1[q][0])
+                            sb[jj] = wp.static(ray_test)(
+                                sb[jj], ax - wp.static(B1[q][1]), ay - wp.static(B1[q][2]),
+                                ex, ey, wp.static(B1[q][3]), wp.static(B1[q][4]),
+                            )
+                if wp.static(nr2 > 0):
+                    if box_gap(lox, hix, loy, hiy, sensors.covers[2]) <= 0.0:
+                        for q in range(nr2):
+                            jj = wp.static(B2[q][0])
+                            sb[jj] = wp.static(ray_test)(
+                                sb[jj], ax - wp.static(B2[q][1]), ay - wp.static(B2[q][2]),
+                                ex, ey, wp.static(B2[q][3]), wp.static(B2[q][4]),
+                            )
+                if wp.static(nr3 > 0):
+                    if box_gap(lox, hix, loy, hiy, sensors.covers[3]) <= 0.0:
+                        for q in range(nr3):
+                            jj = wp.static(B3[q][0])
+                            sb[jj] = wp.static(ray_test)(
+                                sb[jj], ax - wp.static(B3[q][1]), ay - wp.static(B3[q][2]),
+                                ex, ey, wp.static(B3[q][3]), wp.static(B3[q][4]),
+                            )
+            state.near[i] = nbits
+            state.near_at[i] = wp.vec3(x, y, float(m))
+            if noise_on != 0:
+                st2 = noise_state(sd, rid, tk, wp.where(do_move != 0, _S_SENSE, _S_SENSE_RESET))
+                for j in range(S):
+                    sp = sensors.par[j]
+                    val = sb[j]
+                    nz = table_normal(wp.randf(st2), ntab)
+                    noisy = wp.clamp(val + (sp[1] + sp[2] * val) * nz, 0.0, sp[0])
+                    state.ranges[i, j] = wp.where(val < sp[0], noisy, val)
+            else:
+                for j in range(S):
+                    state.ranges[i, j] = sb[j]
         else:
-            for r in range(R):
-                best[r] = sensors.ray_range[r]
-        nbits = wp.int64(0)
-        for k in range(nw):
-            sg = maps.walls[m, k]
-            gap = aabb_gap(x, y, sg)
-            nbits = nbits | wp.where(
-                (gap <= robot.near_r) and (k < 64), wp.int64(1) << wp.int64(k), wp.int64(0)
-            )
-            if gap > sensors.reach:  # cheap world-frame test first
-                continue
-            # wall ends in the body frame
-            qx = sg[0] - x
-            qy = sg[1] - y
-            ax = c * qx + s * qy
-            ay = c * qy - s * qx
-            qx = sg[2] - x
-            qy = sg[3] - y
-            bx = c * qx + s * qy
-            by = c * qy - s * qx
-            lox = wp.min(ax, bx)
-            hix = wp.max(ax, bx)
-            loy = wp.min(ay, by)
-            hiy = wp.max(ay, by)
-            ex = bx - ax
-            ey = by - ay
-            # each cluster of rays only meets walls that touch the box its rays can reach
-            if wp.static(G >= 1):
-                if box_gap(lox, hix, loy, hiy, sensors.covers[0]) <= 0.0:
-                    for r in range(c0s, c0e):
-                        if wp.static(local_table):
-                            best[r] = ray_hit(best[r], ax - ox[r], ay - oy[r], ex, ey, dx[r], dy[r])
-                        else:
-                            ry = sensors.rays[r]
-                            best[r] = wp.static(ray_test)(best[r], ax - ry[0], ay - ry[1], ex, ey, ry[2], ry[3])
-            if wp.static(G >= 2):
-                if box_gap(lox, hix, loy, hiy, sensors.covers[1]) <= 0.0:
-                    for r in range(c1s, c1e):
-                        if wp.static(local_table):
-                            best[r] = ray_hit(best[r], ax - ox[r], ay - oy[r], ex, ey, dx[r], dy[r])
-                        else:
-                            ry = sensors.rays[r]
-                            best[r] = wp.static(ray_test)(best[r], ax - ry[0], ay - ry[1], ex, ey, ry[2], ry[3])
-            if wp.static(G >= 3):
-                if box_gap(lox, hix, loy, hiy, sensors.covers[2]) <= 0.0:
-                    for r in range(c2s, c2e):
-                        if wp.static(local_table):
-                            best[r] = ray_hit(best[r], ax - ox[r], ay - oy[r], ex, ey, dx[r], dy[r])
-                        else:
-                            ry = sensors.rays[r]
-                            best[r] = wp.static(ray_test)(best[r], ax - ry[0], ay - ry[1], ex, ey, ry[2], ry[3])
-            if wp.static(G >= 4):
-                if box_gap(lox, hix, loy, hiy, sensors.covers[3]) <= 0.0:
-                    for r in range(c3s, c3e):
-                        if wp.static(local_table):
-                            best[r] = ray_hit(best[r], ax - ox[r], ay - oy[r], ex, ey, dx[r], dy[r])
-                        else:
-                            ry = sensors.rays[r]
-                            best[r] = wp.static(ray_test)(best[r], ax - ry[0], ay - ry[1], ex, ey, ry[2], ry[3])
-        state.near[i] = nbits
-        state.near_at[i] = wp.vec3(x, y, float(m))
-        for j in range(sensors.count):
-            state.ranges[i, j] = sensors.par[j][0]
-        for r in range(R):
-            j = sensors.ray_sensor[r]
-            if j >= 0:
-                state.ranges[i, j] = wp.min(state.ranges[i, j], best[r])
-        if noise_on != 0:
-            st2 = noise_state(sd, rid, tk, wp.where(do_move != 0, _S_SENSE, _S_SENSE_RESET))
+            best = vec_r()
+            if wp.static(local_table):
+                ox = vec_r()
+                oy = vec_r()
+                dx = vec_r()
+                dy = vec_r()
+                for r in range(R):
+                    ry = sensors.rays[r]
+                    ox[r] = ry[0]
+                    oy[r] = ry[1]
+                    dx[r] = ry[2]
+                    dy[r] = ry[3]
+                    best[r] = sensors.ray_range[r]
+            else:
+                for r in range(R):
+                    best[r] = sensors.ray_range[r]
+            nbits = wp.int64(0)
+            for k in range(nw):
+                sg = maps.walls[m, k]
+                gap = aabb_gap(x, y, sg)
+                nbits = nbits | wp.where(
+                    (gap <= robot.near_r) and (k < 64), wp.int64(1) << wp.int64(k), wp.int64(0)
+                )
+                if gap > sensors.reach:  # cheap world-frame test first
+                    continue
+                # wall ends in the body frame
+                qx = sg[0] - x
+                qy = sg[1] - y
+                ax = c * qx + s * qy
+                ay = c * qy - s * qx
+                qx = sg[2] - x
+                qy = sg[3] - y
+                bx = c * qx + s * qy
+                by = c * qy - s * qx
+                lox = wp.min(ax, bx)
+                hix = wp.max(ax, bx)
+                loy = wp.min(ay, by)
+                hiy = wp.max(ay, by)
+                ex = bx - ax
+                ey = by - ay
+                # each cluster of rays only meets walls that touch the box its rays can reach
+                if wp.static(G >= 1):
+                    if box_gap(lox, hix, loy, hiy, sensors.covers[0]) <= 0.0:
+                        for r in range(c0s, c0e):
+                            if wp.static(local_table):
+                                best[r] = ray_hit(best[r], ax - ox[r], ay - oy[r], ex, ey, dx[r], dy[r])
+                            else:
+                                ry = sensors.rays[r]
+                                best[r] = wp.static(ray_test)(best[r], ax - ry[0], ay - ry[1], ex, ey, ry[2], ry[3])
+                if wp.static(G >= 2):
+                    if box_gap(lox, hix, loy, hiy, sensors.covers[1]) <= 0.0:
+                        for r in range(c1s, c1e):
+                            if wp.static(local_table):
+                                best[r] = ray_hit(best[r], ax - ox[r], ay - oy[r], ex, ey, dx[r], dy[r])
+                            else:
+                                ry = sensors.rays[r]
+                                best[r] = wp.static(ray_test)(best[r], ax - ry[0], ay - ry[1], ex, ey, ry[2], ry[3])
+                if wp.static(G >= 3):
+                    if box_gap(lox, hix, loy, hiy, sensors.covers[2]) <= 0.0:
+                        for r in range(c2s, c2e):
+                            if wp.static(local_table):
+                                best[r] = ray_hit(best[r], ax - ox[r], ay - oy[r], ex, ey, dx[r], dy[r])
+                            else:
+                                ry = sensors.rays[r]
+                                best[r] = wp.static(ray_test)(best[r], ax - ry[0], ay - ry[1], ex, ey, ry[2], ry[3])
+                if wp.static(G >= 4):
+                    if box_gap(lox, hix, loy, hiy, sensors.covers[3]) <= 0.0:
+                        for r in range(c3s, c3e):
+                            if wp.static(local_table):
+                                best[r] = ray_hit(best[r], ax - ox[r], ay - oy[r], ex, ey, dx[r], dy[r])
+                            else:
+                                ry = sensors.rays[r]
+                                best[r] = wp.static(ray_test)(best[r], ax - ry[0], ay - ry[1], ex, ey, ry[2], ry[3])
+            state.near[i] = nbits
+            state.near_at[i] = wp.vec3(x, y, float(m))
             for j in range(sensors.count):
-                sp = sensors.par[j]
-                val = state.ranges[i, j]
-                nz = table_normal(wp.randf(st2), ntab)
-                noisy = wp.clamp(val + (sp[1] + sp[2] * val) * nz, 0.0, sp[0])
-                state.ranges[i, j] = wp.where(val < sp[0], noisy, val)
+                state.ranges[i, j] = sensors.par[j][0]
+            for r in range(R):
+                j = sensors.ray_sensor[r]
+                if j >= 0:
+                    state.ranges[i, j] = wp.min(state.ranges[i, j], best[r])
+            if noise_on != 0:
+                st2 = noise_state(sd, rid, tk, wp.where(do_move != 0, _S_SENSE, _S_SENSE_RESET))
+                for j in range(sensors.count):
+                    sp = sensors.par[j]
+                    val = state.ranges[i, j]
+                    nz = table_normal(wp.randf(st2), ntab)
+                    noisy = wp.clamp(val + (sp[1] + sp[2] * val) * nz, 0.0, sp[0])
+                    state.ranges[i, j] = wp.where(val < sp[0], noisy, val)
         if sensors.beacon_on != 0:
             gl2 = maps.goals[m]
             gx = gl2[0] - x
@@ -489,6 +616,18 @@ def step_kernel(
             )
 
     return step
+
+
+def bake_table(rays, ray_sensor, ray_range, par0) -> tuple:
+    """The ``table`` argument of :func:`step_kernel` from a model's ``rays [R, 4]``,
+    ``ray_sensor [R]``, ``ray_range [R]`` and ``sensor_par[:, 0] [S]`` tensors (exact float32
+    values as Python floats, so the compiled constants equal the arrays' values)."""
+    return (
+        tuple(tuple(float(v) for v in row) for row in rays.tolist()),
+        tuple(int(j) for j in ray_sensor.tolist()),
+        tuple(float(v) for v in ray_range.tolist()),
+        tuple(float(v) for v in par0.tolist()),
+    )
 
 
 @wp.kernel(enable_backward=False)

@@ -26,12 +26,13 @@ from __future__ import annotations
 
 import math
 import os
+import weakref
 from collections.abc import Callable, Sequence
 
 import torch
 import warp as wp
 
-from .kernels import reset_kernel, step_kernel
+from .kernels import bake_table, reset_kernel, step_kernel
 from .maps import Map
 from .model import Control, Model, State, _as_index, make_state
 from .presets import preset as get_preset
@@ -62,15 +63,45 @@ def _stream(model: Model):
 
 CUDA_KERNEL_ENV = "FUZZYRL_WHEELED_CUDA_KERNEL"
 """Environment variable naming the step kernel's CUDA build (one of
-:data:`~.kernels.VARIANTS`; default ``fast``); the CPU always runs ``plain``."""
+:data:`~.kernels.VARIANTS`, optionally with launch bounds, e.g. ``baked/128x4``; default: see
+:func:`cuda_variant`); the CPU always runs ``plain``."""
+
+BAKED_MAX_RAYS = 64
+"""Ray tables of at most this many real rays are compiled into the CUDA kernel (``baked``)."""
+
+_cuda_kernels: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # model -> {env: kernel}
+
+
+def cuda_variant(model: Model) -> str:
+    """The CUDA build for this model: :data:`CUDA_KERNEL_ENV` if set, else ``baked/128x4`` for a
+    small ray table (P1's 21 rays) and ``rcp/128x4`` otherwise (P4's 193)."""
+    env = os.environ.get(CUDA_KERNEL_ENV)
+    if env:
+        return env
+    real = int((model.ray_sensor >= 0).sum())
+    return "baked/128x4" if real <= BAKED_MAX_RAYS else "rcp/128x4"
 
 
 def _kernel(model: Model):
-    """The step kernel for this model's footprint, rays and device (see :func:`step_kernel`)."""
-    variant = "plain"
-    if model.device.type == "cuda":
-        variant = os.environ.get(CUDA_KERNEL_ENV, "fast")
-    return step_kernel(model.robot.footprint, model.clusters, variant)
+    """The step kernel for this model's footprint, rays and device (see :func:`step_kernel`);
+    on CUDA built once per model and build (no host sync, no table hashing per step)."""
+    if model.device.type != "cuda":
+        return step_kernel(model.robot.footprint, model.clusters)
+    env = os.environ.get(CUDA_KERNEL_ENV)
+    built = _cuda_kernels.get(model)
+    if built is None:
+        built = _cuda_kernels[model] = {}
+    kernel = built.get(env)
+    if kernel is None:
+        variant = cuda_variant(model)
+        table = None
+        if variant.startswith("baked"):
+            S = model.num_sensors
+            table = bake_table(
+                model.rays.cpu(), model.ray_sensor.cpu(), model.ray_range.cpu(), model.sensor_par[:S, 0].cpu()
+            )
+        kernel = built[env] = step_kernel(model.robot.footprint, model.clusters, variant, table)
+    return kernel
 
 
 def _active(state: State, mask) -> tuple[str, wp.array]:

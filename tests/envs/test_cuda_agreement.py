@@ -18,7 +18,7 @@ from fuzzyrl.envs.legged import SoccerSim, p0_config
 from fuzzyrl.envs.legged import kernels as legged_kernels
 from fuzzyrl.envs.legged.sim import CUDA_KERNEL_ENV as SOCCER_ENV
 from fuzzyrl.envs.wheeled import WheeledSim
-from fuzzyrl.envs.wheeled.kernels import VARIANTS, step_kernel
+from fuzzyrl.envs.wheeled.kernels import VARIANTS, bake_table, step_kernel
 
 FIELDS = ("pose", "ranges_buffer", "beacon", "bumper", "escaped", "collisions", "episode")
 
@@ -27,11 +27,17 @@ def _fleet(preset: str, m: str, n: int, steps: int, device: str, variant: str | 
     """Drive ``n`` robots with deterministic wheel commands, resetting those that bump or escape."""
     if variant is not None:
         if device == "cpu":  # force this build on the CPU
-            monkeypatch.setattr(
-                wsim,
-                "_kernel",
-                lambda model: step_kernel(model.robot.footprint, model.clusters, variant),
-            )
+
+            def kernel(model):
+                table = None
+                if variant.startswith("baked"):
+                    S = model.num_sensors
+                    table = bake_table(
+                        model.rays, model.ray_sensor, model.ray_range, model.sensor_par[:S, 0]
+                    )
+                return step_kernel(model.robot.footprint, model.clusters, variant, table)
+
+            monkeypatch.setattr(wsim, "_kernel", kernel)
         else:
             monkeypatch.setenv(wsim.CUDA_KERNEL_ENV, variant)
     sim = WheeledSim(m, n, preset=preset, seed=7, device=device)
@@ -62,17 +68,36 @@ CASES = [("p1", "p1_complex"), ("p4", "p4_room")]
 
 @pytest.mark.parametrize("preset,m", CASES)
 def test_wheeled_builds_agree_on_cpu(preset, m, monkeypatch):
-    """On the CPU, ``unroll`` is bit-identical to ``plain``; ``fast`` within float rounding."""
+    """On the CPU, ``unroll`` and ``baked`` are bit-identical to ``plain`` (the same arithmetic;
+    a minimum per sensor equals the minimum over its rays); ``baked_rcp`` and ``fast`` agree
+    within float rounding (checked here for ``baked_rcp``; ``fast`` on CUDA below)."""
     ref = _fleet(preset, m, 128, 30, "cpu", "plain", monkeypatch)
-    unrolled = _fleet(preset, m, 128, 30, "cpu", "unroll", monkeypatch)
-    assert all(torch.equal(ref[f], unrolled[f]) for f in FIELDS)
-    diverged, worst = _compare(ref, _fleet(preset, m, 128, 30, "cpu", "fast", monkeypatch))
-    assert diverged <= 0.02
-    assert worst["pose"] <= 1e-4 and worst["beacon"] <= 1e-4 and worst["ranges_buffer"] <= 1e-3
+    for exact in ("unroll", "baked"):
+        got = _fleet(preset, m, 128, 30, "cpu", exact, monkeypatch)
+        assert all(torch.equal(ref[f], got[f]) for f in FIELDS), exact
+    for close in ("baked_rcp",):
+        diverged, worst = _compare(ref, _fleet(preset, m, 128, 30, "cpu", close, monkeypatch))
+        assert diverged <= 0.02, close
+        assert worst["pose"] <= 1e-4 and worst["beacon"] <= 1e-4, (close, worst)
+        assert worst["ranges_buffer"] <= 1e-3, (close, worst)
+
+
+def test_variant_names_are_checked():
+    from fuzzyrl.envs.wheeled.kernels import parse_variant
+
+    assert parse_variant("baked/128x4") == ("baked", 128, 4)
+    assert parse_variant("rcp/64") == ("rcp", 64, None)
+    with pytest.raises(ValueError, match="not one of"):
+        parse_variant("turbo")
+    with pytest.raises(ValueError, match="B must be in"):
+        parse_variant("baked/16x4")
+
+
+CUDA_BUILDS = [*VARIANTS, "baked/128x4", "rcp/128x4"]
 
 
 @pytest.mark.gpu
-@pytest.mark.parametrize("variant", VARIANTS)
+@pytest.mark.parametrize("variant", CUDA_BUILDS)
 @pytest.mark.parametrize("preset,m", CASES)
 def test_wheeled_cuda_agrees_with_cpu(preset, m, variant, monkeypatch):
     ref = _fleet(preset, m, 2048, 100, "cpu", "plain", monkeypatch)
@@ -84,7 +109,7 @@ def test_wheeled_cuda_agrees_with_cpu(preset, m, variant, monkeypatch):
 
 
 @pytest.mark.gpu
-@pytest.mark.parametrize("variant", VARIANTS)
+@pytest.mark.parametrize("variant", CUDA_BUILDS)
 def test_wheeled_cuda_graph_equals_launches(variant, monkeypatch):
     from fuzzyrl.envs.wheeled import Control, capture_steps, step
 
@@ -131,7 +156,7 @@ def test_soccer_builds_agree_on_cpu(variant, monkeypatch):
 
 
 @pytest.mark.gpu
-@pytest.mark.parametrize("variant", legged_kernels.CUDA_VARIANTS)
+@pytest.mark.parametrize("variant", [*legged_kernels.CUDA_VARIANTS, "plain/128x4"])
 def test_soccer_cuda_agrees_with_cpu(variant, monkeypatch):
     ref = _soccer("cpu", "plain", 20, monkeypatch)
     got = _soccer("cuda", variant, 20, monkeypatch)
