@@ -91,6 +91,10 @@ from .fll_syntax import _HEDGES, _RULE_WORDS, FllError
 __all__ = ["FisError", "load_fis", "dump_fis", "fis_to_fll", "MF_TYPES"]
 
 
+MAX_COUNT = 10_000
+"""largest NumInputs / NumOutputs / NumMFs / NumRules a file may declare (more would only hang)"""
+
+
 class FisError(ValueError):
     """A ``.fis`` file outside what fuzzyrl reads, or malformed.
 
@@ -238,8 +242,10 @@ def _int(entry: _Line, key: str) -> int:
         n = int(entry.text)
     except ValueError:
         raise FisError(f"{key} must be a whole number, got {entry.text}", entry.line, key, entry.raw) from None
-    if n < 0:
-        raise FisError(f"{key} must be >= 0, got {n}", entry.line, key, entry.raw)
+    if not 0 <= n <= MAX_COUNT:
+        shown = entry.text if len(entry.text) <= 40 else entry.text[:40] + "..."
+        raise FisError(f"{key} must be a whole number in [0, {MAX_COUNT}], got {shown}", entry.line, key,
+                       entry.raw[:200])
     return n
 
 

@@ -85,7 +85,10 @@ def _range(s: _Section) -> tuple[float, float]:
     parts = entry.value.split()
     if len(parts) != 2:
         raise FllError("'range' takes two numbers", entry.line, "range", entry.text)
-    return tuple(_float(p, entry, "range") for p in parts)  # type: ignore[return-value]
+    lo, hi = (_float(p, entry, "range") for p in parts)
+    if not lo < hi:  # also False for NaN; infinite ends are fuzzylite's unbounded ranges
+        raise FllError(f"range must have min < max (no nan), got {entry.value}", entry.line, "range", entry.text)
+    return lo, hi
 
 
 def _norm(b: _Section, key: str, allowed: tuple[str, ...], what: str) -> str | None:

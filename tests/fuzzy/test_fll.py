@@ -749,3 +749,18 @@ def test_unsupported_is_a_clear_error(edits, keyword, where):
 
 def test_error_count():
     assert len(BAD) >= 30
+
+
+def test_utf8_byte_order_mark_is_accepted(tmp_path):
+    """Issue 16: a BOM gave a confusing error; FLL and FIS files with one now load (and equal the plain file)."""
+    from fuzzyrl.fuzzy.fis import fis_to_fll, load_fis
+
+    fis = (Path(__file__).parents[1] / "data" / "fis" / "tipper.fis").read_bytes()
+    (tmp_path / "bom.fis").write_bytes(b"\xef\xbb\xbf" + fis)
+    (tmp_path / "plain.fis").write_bytes(fis)
+    x = torch.tensor([[3.0, 8.0], [9.0, 2.0]])
+    assert torch.equal(load_fis(tmp_path / "bom.fis")(x), load_fis(tmp_path / "plain.fis")(x))
+    fll = fis_to_fll(tmp_path / "plain.fis")
+    (tmp_path / "bom.fll").write_bytes(b"\xef\xbb\xbf" + fll.encode())
+    assert torch.equal(load_fll(tmp_path / "bom.fll")(x), load_fll(fll)(x))
+    assert torch.equal(load_fll("\ufeff" + fll)(x), load_fll(fll)(x))
