@@ -130,6 +130,8 @@ class WheeledEnv(EnvBase):
             {k.key: _spec(k, N, dev) for k in self._keys}, shape=(N,), device=dev
         )
         self.action_spec = _spec(action_key(self.sim.model.robot), N, dev)
+        low, high = self.action_spec.space.low, self.action_spec.space.high
+        self._action_box = (low, high, high - low)
         self.reward_spec = Unbounded(shape=(N, 1), dtype=torch.float32, device=dev)
         self.done_spec = Composite(
             done=Categorical(2, shape=(N, 1), dtype=torch.bool, device=dev),
@@ -141,6 +143,21 @@ class WheeledEnv(EnvBase):
 
     def _observation(self) -> dict[str, torch.Tensor]:
         return observe(self._keys, self.sim.state)
+
+    def rand_action(self, tensordict: TensorDictBase | None = None) -> TensorDictBase:
+        """Uniform random wheel speeds within the action bounds, written to ``"action"``.
+
+        The same numbers as the spec's generic sampler (``uniform_() * (high - low) + low``,
+        clipped to the bounds, from torch's generator) in three tensor ops: TorchRL's
+        ``rollout`` without a policy calls this every step.
+        """
+        low, high, span = self._action_box
+        action = torch.empty(low.shape, dtype=low.dtype, device=low.device).uniform_()
+        action = torch.minimum(torch.maximum(action * span + low, low), high)
+        if tensordict is None:
+            return TensorDict._new_unsafe({"action": action}, batch_size=self.batch_size, device=self.device)
+        tensordict.set("action", action)
+        return tensordict
 
     # ---- EnvBase hooks ------------------------------------------------------------------
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
@@ -167,7 +184,8 @@ class WheeledEnv(EnvBase):
         reward, terminated = self.task.evaluate(self.sim.model, state)
         truncated = (state.step >= self.max_steps) & ~terminated
         done = terminated | truncated
-        return TensorDict(
+        # the keys and shapes are the specs' by construction: skip TensorDict's per-key checks
+        return TensorDict._new_unsafe(
             {
                 **self._observation(),
                 "reward": reward[:, None].to(torch.float32),
