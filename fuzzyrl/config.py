@@ -86,7 +86,16 @@ def check_range(
 
     The message names ``key`` and the allowed interval, e.g. ``pm: 1.5 is not in [0, 1]``.
     """
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+    huge = False
+    try:
+        ok = ok and math.isfinite(value)
+    except OverflowError:  # an int past float's range: out of any interval given here
+        ok, huge = False, True
+    if not ok and isinstance(value, int) and not isinstance(value, bool) and abs(value) > 10**15:
+        shown = f"{str(value)[:12]}... ({len(str(abs(value)))} digits)"
+    else:
+        shown = repr(value)
     if ok and low is not None:
         ok = value > low if low_open else value >= low
     if ok and high is not None:
@@ -96,7 +105,8 @@ def check_range(
         hi = "inf" if high is None else f"{high:g}"
         left = "(" if (low_open or low is None) else "["
         right = ")" if (high_open or high is None) else "]"
-        raise ConfigError(f"{key}: {value!r} is not in {left}{lo}, {hi}{right}")
+        what = "is too large; allowed" if huge else "is not in"
+        raise ConfigError(f"{key}: {shown} {what} {left}{lo}, {hi}{right}")
 
 
 def check_choice(key: str, value: Any, choices: Iterable[Any]) -> None:
@@ -293,7 +303,7 @@ def load_config(
         merged = OmegaConf.merge(OmegaConf.structured(cls), preset, *dots)
         config = OmegaConf.to_object(merged)
     except OmegaConfBaseException as err:
-        key = getattr(err, "full_key", None)
+        key = getattr(err, "full_key", None) or _failing_key(OmegaConf, cls, preset)
         first = str(err).splitlines()[0]
         raise ConfigError(f"{key}: {first}" if key else first) from None
     except ConfigError:
@@ -302,6 +312,16 @@ def load_config(
         raise ConfigError(_one_line(err)) from None
     check_finite(config)
     return config
+
+
+def _failing_key(OmegaConf, cls, preset: dict[str, Any]) -> str | None:
+    """The first top-level preset key whose merge fails (OmegaConf's merge errors name none)."""
+    for k, v in preset.items():
+        try:
+            OmegaConf.merge(OmegaConf.structured(cls), {k: v})
+        except Exception:  # noqa: BLE001 -- any failure names this key
+            return str(k)
+    return None
 
 
 def config_to_dict(config: Any) -> dict[str, Any]:

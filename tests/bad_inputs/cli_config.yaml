@@ -50,6 +50,11 @@ cases:
   - {id: preset-unknown-key, kind: cli, args: [train, u.yaml], files: {u.yaml: "trainer: online_fcs\nseedz: 3\n"}, match: "u\\.yaml: seedz: Key 'seedz' not in 'Config'"}
   - {id: preset-nan, kind: cli, args: [train, n.yaml], files: {n.yaml: "trainer: online_fcs\nmaps: [p1_complex]\nstart_jitter: [.nan, 0.05]\n"}, match: "start_jitter\\[0\\]: nan is not in"}
   - {id: preset-map-beside-missing, kind: cli, args: [train, m.yaml], files: {m.yaml: "trainer: online_fcs\nmaps: [maps/absent.json]\n"}, match: "maps\\[0\\]: maps/absent\\.json: map file not found"}
+  - {id: preset-python-tag, kind: cli, args: [train, evil.yaml], files: {evil.yaml: "trainer: online_fcs\ndevice: !!python/object/apply:os.system ['touch @MARKER@']\n"}, match: "evil\\.yaml: not valid YAML: could not determine a constructor for the tag"}
+  - {id: preset-inf-literal, kind: cli, args: [train, inf.yaml], files: {inf.yaml: "trainer: online_fcs\nmaps: [p1_complex]\nfcs: {pm: 1e999}\n"}, match: "fcs\\.pm: inf is not in \\[0, 1\\]"}
+  - {id: preset-nested-not-a-mapping, kind: cli, args: [train, nest.yaml], files: {nest.yaml: "trainer: online_fcs\nfcs: 3\n"}, match: "nest\\.yaml: fcs: Merge error: int is not a subclass of FCSParams"}
+  - {id: override-huge-integer, kind: cli, args: [train, p1_smoke, "log_every=10000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000"], match: "log_every: 100000000000\\.\\.\\. \\(401 digits\\) is too large; allowed \\[1, inf\\)"}
+  - {id: override-bool-for-int, kind: cli, args: [train, p1_smoke, "seeds=true"], match: "seeds: Value 'True' of type 'bool' could not be converted to Integer|seeds: .*bool"}
   # --- P4, PPO, P2, P3, P0
   - {id: p4-runs-huge, kind: cli, args: [train, p4_eq18, "runs=1000"], match: "runs: 1000 runs need about [0-9.]+ GiB \\(estimate\\), more than the memory budget of 16 GiB; at most \\d+"}
   - {id: p4-eval-maps-unknown, kind: cli, args: [train, p4_eq18, "eval_maps=[p4_room, nope]"], match: "eval_maps\\[1\\]: map 'nope'"}
