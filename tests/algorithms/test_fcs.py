@@ -154,3 +154,128 @@ def test_keyed_rng_is_batch_invariant():
     big = KeyedRNG(3, torch.arange(64)).uniform((5,))
     small = KeyedRNG(3, torch.tensor([17, 40])).uniform((5,))
     assert torch.equal(big[[17, 40]], small)
+
+
+# ---- the options of issue #15, on a learner without a simulator (synthetic observations) -----
+def _learner(P=1, **per):
+    """P learners of P1's HFLC on a 25 x 25 cm robot; ``per``: per-learner FCSParams values."""
+    from fuzzyrl.algorithms.online_fcs import FCSParams, OnlineFCS, p1_hflc
+
+    per = {k: torch.as_tensor(v) for k, v in per.items()}
+    return OnlineFCS(p1_hflc(batch_shape=(P,)), FCSParams(), robot_width=0.25, robot_length=0.25,
+                     members=torch.zeros(P, dtype=torch.long), per_learner=per)
+
+
+def _obs(P, front=2.0, side=2.0, bumper=False, odometry=0.0):
+    from fuzzyrl.algorithms.online_fcs import Observation
+
+    s = torch.tensor([front] * 3 + [side] * 4 + [0.0]).expand(P, 8).clone()
+    return Observation(s, torch.full((P,), bumper), torch.zeros(P, dtype=torch.bool),
+                       torch.full((P,), float(odometry)), torch.zeros(P, 3))
+
+
+def test_side_clearance_and_eq10_follow_l1_l2():
+    from fuzzyrl.algorithms.online_fcs import FCSParams, OnlineFCS, p1_hflc
+
+    diag = _learner()
+    # sqrt(0.25^2 + 0.25^2) = 0.35355: X1 = X2 = 0.10355 m, eq 10 = 0.25 + pi 0.25 / 2 + 0.35355
+    assert diag.x1.item() == pytest.approx(0.10355, abs=1e-5) and diag.x2.item() == pytest.approx(0.10355, abs=1e-5)
+    assert diag.base_criterion.item() == pytest.approx(0.25 + math.pi * 0.125 + 0.35355, abs=1e-5)
+    old = OnlineFCS(p1_hflc(batch_shape=(1,)), FCSParams(side_default="length"), robot_width=0.25, robot_length=0.25)
+    assert old.x1.item() == 0.0 and old.base_criterion.item() == pytest.approx(0.25 + math.pi * 0.125 + 0.25)
+    # the side condition binds: a 5 cm side reading is not clear with X = 0.10, clear with X = 0
+    obs = _obs(1, front=1.0, side=0.05)
+    assert not bool(diag._clear(obs.sensors, 0.25)[0]) and bool(old._clear(obs.sensors, 0.25)[0])
+
+
+def test_ltm_chunk_holds_every_changed_rule_or_eight_written_ones():
+    lrn = _learner(2, ltm_store_changed=[True, False], ltm_slots=[0, 8])
+    lrn.phase[:] = 2  # TRIAL
+    lrn.trial_kind[:] = 2  # a GA trial solved it
+    cons = lrn.consequents().clone()
+    changed = [0, 3, 5, 8, 11, 14, 20, 26, 27, 30, 40]  # 11 rules changed (OA 0..26, LWF 27.., RWF 36..)
+    cons[:, changed, 0] = (cons[:, changed, 0] + 1) % 4
+    lrn.set_consequents(cons, torch.ones(2, dtype=torch.bool))
+    written = [1, 2] + changed  # the GA also wrote to rules 1 and 2 and left them as they were
+    lrn.modified[:, written] = True
+    lrn._solve(torch.ones(2, dtype=torch.bool))
+    rules = lrn.ltm.rules[:, 0]
+    assert sorted(r for r in rules[0].tolist() if r >= 0) == changed
+    assert rules[1].tolist()[:8] == sorted(written)[:8] and (rules[1, 8:] == -1).all()
+    assert torch.equal(lrn.ltm.consequents[0, 0, : len(changed)], cons[0, changed])
+
+
+def test_wrong_turn_skip_mirror_allow_on_the_same_random_stream():
+    # three learners, same member id (same GA stream), same state; direction left (+1)
+    lrn = _learner(3, wrong_turn=[0, 1, 2])  # allow, mirror, skip
+    P = 3
+    fired = torch.zeros(P, lrn.R, dtype=torch.bool)
+    fired[:, [0, 1, 4, 9, 13]] = True
+    lrn.sb_fired, lrn.fb_fired = fired.clone(), fired.clone()
+    cons = lrn.consequents().clone()
+    cons[:, [0, 1, 4, 9, 13]] = torch.tensor([[3, 0], [2, 1], [0, 3], [1, 2], [3, 1]])  # mixed turns
+    lrn.set_consequents(cons, torch.ones(P, dtype=torch.bool))
+    lrn.blamed_sb[:] = torch.tensor([0, 1])
+    lrn.blamed_fb[:] = torch.tensor([4, 9])
+    lrn.direction[:] = 1
+    lrn.sit_gen[:] = 3  # second replacement: 4 targets
+    seen_wrong = {0: 0, 1: 0, 2: 0}
+    differ = 0
+    for _ in range(40):
+        before = lrn.consequents().clone()
+        lrn._ga_generation(torch.ones(P, dtype=torch.bool), torch.zeros(P, dtype=torch.bool), torch.full((P,), 0.1))
+        after = lrn.consequents()
+        t = [0, 1, 4, 9]
+        turn = torch.sign(after[:, t, 1] - after[:, t, 0])  # + = left
+        for k in range(3):
+            seen_wrong[k] += int((turn[k] < 0).sum())
+        # mirror = allow's offspring with left/right swapped where it turns right
+        a, m = after[0, t], after[1, t]
+        wrong = torch.sign(a[:, 1] - a[:, 0]) < 0
+        assert torch.equal(m, torch.where(wrong.unsqueeze(-1), a.flip(-1), a))
+        # skip: a rule whose every draw turned right keeps what it had
+        kept = (after[2, t] == before[2, t]).all(-1)
+        assert ((turn[2] >= 0) | kept).all()
+        differ += int((after[2, t] != m).any(-1).sum())
+        lrn.set_consequents(before, torch.ones(P, dtype=torch.bool))
+    # measured on this stream: allow 63 of 160 offspring turn right, mirror and skip none; skip
+    # differs from mirror (it draws again instead of swapping the wheels)
+    assert seen_wrong[0] > 20 and seen_wrong[1] == 0 and seen_wrong[2] == 0 and differ > 10
+
+
+def test_solve_clear_waits_until_out_of_the_situation():
+    lrn = _learner(3, solve_clear=[False, True, True])
+    lrn.phase[:] = 2
+    lrn.trial_kind[:] = 2
+    crit = float(lrn.base_criterion[0])
+    lrn.trial_start[:] = 0.0
+    # eq 10's distance gone, front 0.3 m (< 2 W): solved only without solve_clear
+    lrn.react(_obs(3, front=0.3, odometry=crit + 0.01))
+    assert lrn.phase.tolist() == [0, 2, 2]
+    # clear again (front 0.6 m >= 2 W = 0.5 m): learner 1 solves; learner 2 still mid-turn...
+    obs = _obs(3, front=0.6, odometry=crit + 0.2)
+    obs.sensors[2, 0] = 0.3
+    lrn.react(obs)
+    assert lrn.phase.tolist() == [0, 0, 2]
+    # ... until it has gone solve_cap (2) x eq 10's distance
+    obs = _obs(3, front=0.3, odometry=2 * crit + 0.01)
+    lrn.react(obs)
+    assert lrn.phase.tolist() == [0, 0, 0] and lrn.solved.tolist() == [1, 1, 1]
+
+
+def test_give_up_after_ends_a_hopeless_situation_where_it_crashed():
+    lrn = _learner(2, give_up_after=[0, 5])
+    lrn.phase[:] = 2
+    lrn.trial_kind[:] = 2
+    lrn.sit_gen[:] = 5
+    base = lrn.consequents().clone()
+    lrn.base_cons = base.clone()
+    cons = base.clone()
+    cons[:, 3] = torch.tensor([0, 3])
+    lrn.set_consequents(cons, torch.ones(2, dtype=torch.bool))
+    lrn.situations[:] = 1
+    teleport, _ = lrn.react(_obs(2, front=0.1, bumper=True, odometry=1.0))
+    assert teleport.tolist() == [True, False]  # learner 0 goes back to SB for its next trial
+    assert lrn.phase.tolist() == [2, 1]  # learner 1 backs off from the crash: a new situation
+    assert lrn.gave_up.tolist() == [0, 1] and lrn.situations.tolist() == [1, 2]
+    assert torch.equal(lrn.consequents()[1], base[1])  # its rule base as the situation found it

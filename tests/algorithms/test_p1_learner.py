@@ -65,7 +65,7 @@ def test_situation_distance_halves_every_six_generations():
     for _ in range(13):
         learner._next_candidate(mask, torch.full((2,), 0.3))
         seen.append(float(learner.criterion[0]))
-    base = learner.base_criterion
+    base = float(learner.base_criterion[0])
     assert seen[4] == pytest.approx(base) and seen[5] == pytest.approx(base / 2)  # after generation 6
     assert seen[11] == pytest.approx(max(base / 4, learner.width))  # after 12
     assert float(learner.criterion[1]) == pytest.approx(base)  # the unmasked learner untouched

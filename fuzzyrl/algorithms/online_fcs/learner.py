@@ -11,6 +11,12 @@
   fitness signal); ``W + pi W / 2 + L`` collision-free metres (eq 10) solve the situation;
 * ``DONE``  -- escaped (reached the goal or left the maze).
 
+Where P1 leaves a choice or our first reading of it strayed (issue #15), :class:`FCSParams` has
+a switch, its default the reading measured best (``benchmarks/results/p1_2026-12-21.md``):
+``side_default`` (what L1, L2 are), ``ltm_store_changed`` / ``ltm_slots`` (what a chunk holds),
+``wrong_turn`` (offspring against the sensor-narrowed direction), ``solve_clear`` (when eq 10's
+distance ends a situation) and ``give_up_after`` (a situation nothing solves).
+
 It talks to the world through tensors only (no simulator import): :meth:`react` takes an
 :class:`Observation` after each step and returns the robots to teleport back to their SB point
 (a real robot would drive back; in simulation the start is restored exactly), :meth:`command`
@@ -29,7 +35,7 @@ import torch
 from torch import Tensor
 
 from fuzzyrl import ga
-from fuzzyrl.config import check_range
+from fuzzyrl.config import check_choice, check_range
 from fuzzyrl.fuzzy.hierarchy import HierarchicalController
 from fuzzyrl.rng import KeyedRNG
 
@@ -37,11 +43,14 @@ from . import blame
 from .hflc import P1_LEARNED, set_learned_consequents_
 from .memory import LongTermMemory
 
-__all__ = ["FCSParams", "PER_LEARNER", "Observation", "OnlineFCS", "FREE", "BACK", "TRIAL", "DONE"]
+__all__ = ["FCSParams", "PER_LEARNER", "SIDE_DEFAULTS", "WRONG_TURN", "Observation", "OnlineFCS", "FREE", "BACK", "TRIAL", "DONE"]
 
 FREE, BACK, TRIAL, DONE = 0, 1, 2, 3
 _FIRED = 1e-6  # a rule "fired" above this strength
-
+SIDE_DEFAULTS = ("diagonal", "length")
+"""the choices of :attr:`FCSParams.side_default`"""
+WRONG_TURN = ("allow", "mirror", "skip")
+"""the choices of :attr:`FCSParams.wrong_turn` (a per-learner value is an index into this)"""
 
 
 @dataclass
@@ -53,15 +62,25 @@ class FCSParams:
     """
 
     side_l1: float | None = None
-    """L1 [m] for X1 = L1 - W (default: the robot length)"""
+    """L1 [m] for X1 = L1 - W (default: from ``side_default``)"""
     side_l2: float | None = None
-    """L2 [m] for X2 = L2 - W (default: the robot length)"""
+    """L2 [m] for X2 = L2 - W (default: from ``side_default``)"""
+    side_default: str = "diagonal"
+    """L1 = L2 where not given: ``"diagonal"`` = sqrt(W^2 + length^2), the reach of the far corner
+    of a W x length body turning about one side (X1 = X2 = 0.10 m for P1's 25 cm robot; a
+    *(choice)*: P1's figure 8 that defines L1, L2 is illegible), or ``"length"`` = the robot length
+    (X1 = X2 = 0 for a robot as long as it is wide: the side condition of FB never binds; before
+    issue #15). L also enters eq 10 as max(L1, L2)"""
     stm_size: int = 2000
     """short-term memory: actions kept for backing"""
     ltm_capacity: int = 2000
     """long-term memory chunks per learner"""
-    ltm_slots: int = 8
-    """rules per chunk"""
+    ltm_slots: int = 0
+    """rules per chunk at most (0: every learnable rule, 45 in P1's HFLC)"""
+    ltm_store_changed: bool = True
+    """a chunk holds the rules whose consequents the solved situation changed, as P1 stores them
+    (false: the rules the GA wrote to, changed or not, lowest ids first, at most ``ltm_slots``;
+    before issue #15, with ``ltm_slots=8``)"""
     use_ltm: bool = True
     """try long-term-memory chunks before the GA (P1 experiment 2 switches it off)"""
     ltm_relapse_tabu: int = 4
@@ -82,6 +101,25 @@ class FCSParams:
     """GA generations with the First Replacement (SB rules) before the Second (FB + SB)"""
     halve_after: int = 6
     """generations without a solution before the situation's distance is halved (repeats)"""
+    wrong_turn: str = "skip"
+    """offspring that turn against the sensor-narrowed direction (P1 step 7): ``"skip"`` -- not
+    tried, as in P1: up to ``turn_draws`` offspring are drawn per replaced rule and the first that
+    does not turn the wrong way is used (none: the rule keeps its consequent); ``"mirror"`` --
+    left and right swapped (before issue #15); ``"allow"`` -- no narrowing"""
+    turn_draws: int = 8
+    """offspring drawn per replaced rule with ``wrong_turn="skip"``"""
+    solve_clear: bool = True
+    """a trial solves its situation once it has gone eq 10's distance *and* the robot is again as
+    clear as at SB (front >= 2 W, left >= X1, right >= X2: the state eq 10 is derived from), or
+    has gone ``solve_cap`` times eq 10's distance; false: eq 10's distance alone (then a
+    situation often counts as solved mid-turn; before issue #15)"""
+    solve_cap: float = 2.0
+    """with ``solve_clear``: a trial this many times eq 10's distance long solves anyway"""
+    give_up_after: int = 30
+    """a situation still unsolved after this many GA generations ends at the next failed trial:
+    its rule base is restored and the collision starts a new situation from where it happened
+    (backing on from there), since a trial start from which every rule base crashes at once
+    never ends otherwise (0: never, as P1 and before issue #15)"""
     min_backing: float = 0.125
     """FB is at least this far back [m] (else a side scrape with a clear front gives FB = 0)"""
     back_speed: float = 0.15
@@ -93,22 +131,29 @@ class FCSParams:
         for key in ("side_l1", "side_l2"):
             if getattr(self, key) is not None:
                 check_range(f"fcs.{key}", getattr(self, key), 0.0, 10.0)
+        check_choice("fcs.side_default", self.side_default, SIDE_DEFAULTS)
         check_range("fcs.stm_size", self.stm_size, 10)
         check_range("fcs.ltm_capacity", self.ltm_capacity, 1)
-        check_range("fcs.ltm_slots", self.ltm_slots, 1)
+        check_range("fcs.ltm_slots", self.ltm_slots, 0)
         check_range("fcs.ltm_relapse_tabu", self.ltm_relapse_tabu, 0)
         check_range("fcs.pc", self.pc, 0.0, 1.0)
         check_range("fcs.pm", self.pm, 0.0, 1.0)
         check_range("fcs.length_factor", self.length_factor, 0.0, 100.0, low_open=True)
         check_range("fcs.fr_iterations", self.fr_iterations, 0)
         check_range("fcs.halve_after", self.halve_after, 1)
+        check_choice("fcs.wrong_turn", self.wrong_turn, WRONG_TURN)
+        check_range("fcs.turn_draws", self.turn_draws, 1, 64)
+        check_range("fcs.solve_cap", self.solve_cap, 1.0, 100.0)
+        check_range("fcs.give_up_after", self.give_up_after, 0)
         check_range("fcs.min_backing", self.min_backing, 0.0, 10.0)
         check_range("fcs.back_speed", self.back_speed, 0.0, 10.0, low_open=True)
         check_range("fcs.max_backing", self.max_backing, 0.0, 100.0, low_open=True)
 
 
-PER_LEARNER = ("pc", "pm", "adaptive", "length_factor")
-"""The :class:`FCSParams` fields that may be given per learner (``OnlineFCS(per_learner=...)``)."""
+PER_LEARNER = ("pc", "pm", "adaptive", "length_factor", "use_ltm", "side_l1", "side_l2", "ltm_slots", "ltm_store_changed",
+               "wrong_turn", "solve_clear", "solve_cap", "give_up_after")
+"""The :class:`FCSParams` fields that may be given per learner (``OnlineFCS(per_learner=...)``);
+``wrong_turn`` as an index into :data:`WRONG_TURN`."""
 
 
 class Observation(NamedTuple):
@@ -174,16 +219,25 @@ class OnlineFCS:
             b = hflc.behaviour_names.index(name)
             self.learnable[hflc.rule_offsets[b] : hflc.rule_offsets[b + 1]] = True
         f32 = dict(device=dev, dtype=torch.float32)
+        W, length = self.width, self.length
+        side = {"diagonal": (W * W + length * length) ** 0.5, "length": length}[params.side_default]
         value = {k: per_learner.get(k, getattr(params, k)) for k in PER_LEARNER}
-        self.pc = _per_member(value["pc"], P, torch.float32, dev)
-        self.pm = _per_member(value["pm"], P, torch.float32, dev)
-        self.adaptive = _per_member(value["adaptive"], P, torch.bool, dev)
-        self.length_factor = _per_member(value["length_factor"], P, torch.float32, dev)
-        W = self.width
-        l1 = self.length if params.side_l1 is None else params.side_l1
-        l2 = self.length if params.side_l2 is None else params.side_l2
-        self.x1, self.x2 = l1 - W, l2 - W
-        self.base_criterion = blame.situation_distance(W, max(l1, l2))
+        value["side_l1"] = side if value["side_l1"] is None else value["side_l1"]
+        value["side_l2"] = side if value["side_l2"] is None else value["side_l2"]
+        if "wrong_turn" not in per_learner:
+            value["wrong_turn"] = WRONG_TURN.index(params.wrong_turn)
+        f, b, i = torch.float32, torch.bool, torch.long
+        dtypes = dict(pc=f, pm=f, adaptive=b, length_factor=f, use_ltm=b, side_l1=f, side_l2=f, ltm_slots=i,
+                      ltm_store_changed=b, wrong_turn=i, solve_clear=b, solve_cap=f, give_up_after=i)
+        for k in PER_LEARNER:  # [P] tensors, one value per learner
+            setattr(self, k, _per_member(value[k], P, dtypes[k], dev))
+        self.x1, self.x2 = self.side_l1 - W, self.side_l2 - W  # [P] m
+        L12 = torch.maximum(self.side_l1, self.side_l2).double()  # eq 10 summed in float64, as a float would be
+        self.base_criterion = blame.situation_distance(W, L12).float()  # [P] m
+        n_learnable = int(self.learnable.sum())
+        # chunk slots per learner (0: every learnable rule); the memory holds the largest
+        self.ltm_slots = torch.where(self.ltm_slots > 0, self.ltm_slots.clamp_max(n_learnable), n_learnable)
+        slots = int(self.ltm_slots.max())
         z = lambda *s, **kw: torch.zeros(*s, **(f32 | kw))  # noqa: E731
         L = dict(dtype=torch.long)
         self.phase = torch.zeros(P, dtype=torch.long, device=dev)
@@ -205,7 +259,7 @@ class OnlineFCS:
         self.blamed_fb = torch.full((P, 2), -1, device=dev)
         self.blamed_sb = torch.full((P, 2), -1, device=dev)
         self.direction = torch.ones(P, dtype=torch.long, device=dev)
-        self.criterion = torch.full((P,), self.base_criterion, **f32)
+        self.criterion = self.base_criterion.clone()
         self.sit_gen = z(P, **L)
         self.d_old = z(P)
         self.trial_start = z(P)
@@ -215,7 +269,7 @@ class OnlineFCS:
         self.best_cons = self.base_cons.clone()
         self.best_fit = torch.full((P,), -1.0, **f32)
         self.modified = z(P, self.R, dtype=torch.bool)
-        self.ltm = LongTermMemory(P, params.ltm_capacity, params.ltm_slots, 2, device=dev)
+        self.ltm = LongTermMemory(P, params.ltm_capacity, slots, 2, device=dev)
         self.ltm_queue = torch.full((P, params.ltm_capacity), -1, device=dev)
         self.ltm_pos = z(P, **L)
         # counters P1 reports
@@ -228,6 +282,7 @@ class OnlineFCS:
         self.escape_step = torch.full((P,), -1, device=dev)
         self.solve_odometry = torch.full((P,), -1e9, **f32)
         self.relapse = z(P, dtype=torch.bool)
+        self.gave_up = z(P, **L)  # situations ended by give_up_after
         self._odometry = z(P)
         self.steps = 0
         self.trials: list[dict] = []  # one record per finished trial (for curves, fig 22)
@@ -290,8 +345,10 @@ class OnlineFCS:
             self.escape_step = torch.where(escaped, self.steps, self.escape_step)
         self._odometry = obs.odometry
         dist = obs.odometry - self.trial_start  # path length, as P1's average wheel speed x time
-        # a trial travelled far enough without a collision: the situation is solved
-        solved = (self.phase == TRIAL) & ~obs.bumper & (dist >= self.criterion)
+        # a trial travelled far enough without a collision (and, with solve_clear, is out of the
+        # situation: as clear as at SB, or twice as far): the situation is solved
+        out = ~self.solve_clear | self._clear(obs.sensors, 2 * self.width) | (dist >= self.solve_cap * self.criterion)
+        solved = (self.phase == TRIAL) & ~obs.bumper & (dist >= self.criterion) & out
         if bool(solved.any()):
             self._solve(solved)
         # a collision while driving freely: a new situation, start backing
@@ -302,8 +359,18 @@ class OnlineFCS:
         failed = (self.phase == TRIAL) & obs.bumper
         if bool(failed.any()):
             self._log_trials(failed, dist, solved=False)
-            self._next_candidate(failed, dist)
-            teleport |= failed
+            # give_up_after: a situation that long unsolved ends; its rule base is restored and
+            # this collision starts a new situation here (no teleport)
+            give_up = failed & (self.give_up_after > 0) & (self.sit_gen >= self.give_up_after)
+            again = failed & ~give_up
+            if bool(again.any()):
+                self._next_candidate(again, dist)
+                teleport |= again
+            if bool(give_up.any()):
+                self.set_consequents(self.base_cons, give_up)
+                self.trial_kind = torch.where(give_up, 0, self.trial_kind)
+                self.gave_up += give_up.long()
+                self._start_backing(give_up, obs)
         # backing: reached FB, then SB
         if bool((self.phase == BACK).any()):
             started = self._backing(obs)
@@ -342,7 +409,7 @@ class OnlineFCS:
         # backing into something (beyond the first min_backing metres, where the robot may still
         # be touching what it hit): stop here
         stuck = obs.bumper & far & (self.back_ptr > 0)
-        clear = (s[:, :3].amin(-1) >= W) & (s[:, 3:5].amin(-1) >= self.x1) & (s[:, 5:7].amin(-1) >= self.x2)
+        clear = self._clear(s, W)
         at_fb = backing & (self.back_stage == 0) & ((clear & far) | too_far | stuck)
         if bool(at_fb.any()):
             self.fb_sensors = torch.where(at_fb.unsqueeze(-1), s, self.fb_sensors)
@@ -357,6 +424,11 @@ class OnlineFCS:
             self.sb_pose = torch.where(at_sb.unsqueeze(-1), obs.pose, self.sb_pose)
             self._start_situation(at_sb)
         return at_sb
+
+    def _clear(self, sensors: Tensor, front: float) -> Tensor:
+        """``[P]`` bool: the front sonars read at least ``front`` [m], the left ones X1, the right X2."""
+        s = sensors
+        return (s[:, :3].amin(-1) >= front) & (s[:, 3:5].amin(-1) >= self.x1) & (s[:, 5:7].amin(-1) >= self.x2)
 
     def _shares(self, sensors: Tensor) -> tuple[Tensor, Tensor]:
         """Shares ``[P, R]`` and fired mask ``[P, R]`` of the current rule bases at ``sensors``."""
@@ -374,9 +446,9 @@ class OnlineFCS:
         self.blamed_sb = torch.where(m1, blame.blame(sb_share, sb_fired, self.learnable), self.blamed_sb)
         k = [0, 2, 3, 5]  # LFS, RFS, LSF, RSF
         self.direction = torch.where(mask, blame.turn_direction(self.sb_sensors[:, k], self.fb_sensors[:, k]), self.direction)
-        if self.p.use_ltm:
+        if bool(self.use_ltm.any()):
             blamed = torch.cat([self.blamed_fb, self.blamed_sb], -1)
-            candidates = self.ltm.matching(blamed, self.consequents())
+            candidates = self.ltm.matching(blamed, self.consequents()) & self.use_ltm.unsqueeze(-1)
             if self.p.ltm_relapse_tabu > 0:
                 recent = (self.ltm.age < self.p.ltm_relapse_tabu) & (self.ltm.frequency > 0)
                 candidates &= ~(self.relapse.unsqueeze(-1) & recent)
@@ -435,22 +507,32 @@ class OnlineFCS:
         targets = torch.cat([self.blamed_sb, torch.where(second.unsqueeze(-1), self.blamed_fb, -1)], -1)  # [P, 4]
         dup = (targets[:, 2:].unsqueeze(-1) == targets[:, :2].unsqueeze(-2)).any(-1)
         targets[:, 2:] = torch.where(dup, -1, targets[:, 2:])
-        # parents by roulette, crossover in pairs, adaptive mutation
-        parents = ga.roulette(fit, pop, self.rng.uniform((4,), mask))  # [P, 4]
+        # parents by roulette, crossover in pairs, adaptive mutation; G sets of offspring at once
+        # (wrong_turn "skip" picks among them; draw 0 is what the other modes use)
+        G = self.p.turn_draws if bool((self.wrong_turn == WRONG_TURN.index("skip")).any()) else 1
+        parents = ga.roulette(fit, pop, self.rng.uniform((G, 4), mask).reshape(P, G * 4)).reshape(P, G, 4)
         cons = self.consequents()
-        code = ga.encode_bits(cons[rows.unsqueeze(-1), parents], 2)  # [P, 4, 4 bits]
-        do = self.rng.uniform((2,), mask) < self.pc.unsqueeze(-1)
-        point = 1 + (self.rng.uniform((2,), mask) * 3).long()
-        c1, c2 = ga.one_point_crossover(code[:, 0::2], code[:, 1::2], do, point)
-        kids = torch.stack([c1, c2], 2).reshape(P, 4, 4)
+        code = ga.encode_bits(cons[rows.view(-1, 1, 1), parents], 2)  # [P, G, 4, 4 bits]
+        do = self.rng.uniform((G, 2), mask) < self.pc.view(-1, 1, 1)
+        point = 1 + (self.rng.uniform((G, 2), mask) * 3).long()
+        c1, c2 = ga.one_point_crossover(code[:, :, 0::2], code[:, :, 1::2], do, point)
+        kids = torch.stack([c1, c2], 3).reshape(P, G, 4, 4)
         pm_eq9 = ga.adaptive_mutation_rate(d_new, self.d_old, self.length * self.length_factor, 1.0) * self.pm
         pm = torch.where(self.adaptive & ~first, pm_eq9, self.pm)
-        kids = ga.bit_flip_mutation(kids, pm.unsqueeze(-1), self.rng.uniform((4, 4), mask))
-        new = ga.decode_bits(kids, 2)  # [P, 4, 2] (left, right) set indices 0..3
-        # offspring that turn against the sensor-narrowed direction are mirrored (choice)
+        kids = ga.bit_flip_mutation(kids, pm.view(-1, 1, 1), self.rng.uniform((G, 4, 4), mask))
+        new = ga.decode_bits(kids, 2)  # [P, G, 4, 2] (left, right) set indices 0..3
+        # sensor-narrowed search: offspring that turn against the direction
         turn = torch.sign(new[..., 1] - new[..., 0])  # + = right wheel faster = turning left
-        wrong = turn * self.direction.unsqueeze(-1) < 0
-        new = torch.where(wrong.unsqueeze(-1), new.flip(-1), new)
+        wrong = turn * self.direction.view(-1, 1, 1) < 0  # [P, G, 4]
+        mode = self.wrong_turn.view(-1, 1)
+        mirrored = torch.where(wrong[:, 0].unsqueeze(-1), new[:, 0].flip(-1), new[:, 0])
+        first_ok = torch.argmax((~wrong).long(), dim=1)  # [P, 4] the first draw that turns right
+        picked = new.gather(1, first_ok.view(P, 1, 4, 1).expand(P, 1, 4, 2)).squeeze(1)
+        skip = mode == WRONG_TURN.index("skip")
+        untried = skip & wrong.all(1)  # every draw turns the wrong way: the rule keeps its consequent
+        new = torch.where((mode == WRONG_TURN.index("mirror")).unsqueeze(-1), mirrored, new[:, 0])
+        new = torch.where(skip.unsqueeze(-1), picked, new)
+        targets = torch.where(untried, -1, targets)
         ok = mask.unsqueeze(-1) & (targets >= 0)
         pi, ti = torch.nonzero(ok, as_tuple=True)
         cons = cons.clone()
@@ -473,15 +555,21 @@ class OnlineFCS:
             self.ltm.touch(self.trial_slot.clamp_min(0), from_ltm)
             self.ltm_hits += from_ltm.long()
         from_ga = mask & (self.trial_kind == 2)
-        if self.p.use_ltm and bool(from_ga.any()):
-            # the chunk: the rules this situation replaced, with their solved consequents
-            key = torch.where(self.modified, torch.arange(self.R, device=self.device), self.R + 1)
-            rules = torch.sort(key, dim=-1).values[:, : self.p.ltm_slots]
-            rules = torch.where(rules < self.R, rules, -1)
+        from_ga &= self.use_ltm
+        if bool(from_ga.any()):
+            # the chunk: the rules this situation changed (or, ltm_store_changed off, the rules
+            # the GA wrote to), lowest ids first, at most ltm_slots, with their solved consequents
             cons = self.consequents()
+            changed = (cons != self.base_cons).any(-1) & self.learnable
+            which = torch.where(self.ltm_store_changed.unsqueeze(-1), changed, self.modified)
+            S = self.ltm.rules.shape[-1]
+            key = torch.where(which, torch.arange(self.R, device=self.device), self.R + 1)
+            rules = torch.sort(key, dim=-1).values[:, :S]
+            keep = (rules < self.R) & (torch.arange(S, device=self.device) < self.ltm_slots.unsqueeze(-1))
+            rules = torch.where(keep, rules, -1)
             rows = torch.arange(self.P, device=self.device).unsqueeze(-1)
             chunk = torch.where((rules >= 0).unsqueeze(-1), cons[rows, rules.clamp_min(0)], 0)
-            self.ltm.store(from_ga, rules, chunk, self.sit_gen.clamp_min(1))
+            self.ltm.store(from_ga & (rules >= 0).any(-1), rules, chunk, self.sit_gen.clamp_min(1))
         self.ltm.tick(mask)
         self.solved += mask.long()
         self.solve_odometry = torch.where(mask, self._odometry, self.solve_odometry)
