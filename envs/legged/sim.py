@@ -121,7 +121,8 @@ class SoccerSim:
     def _record(self, kernel, dim, inputs):
         """A recorded launch: replaying it skips Warp's per-launch argument packing (~45 us
         with these structs, against ~6 us for a replay)."""
-        return self._wp.launch(kernel, dim=dim, inputs=inputs, device=self._wp_device, record_cmd=True)
+        block = kernel.module.options.get("block_dim", 256)  # a bounded CUDA build's block size
+        return self._wp.launch(kernel, dim=dim, inputs=inputs, device=self._wp_device, block_dim=block, record_cmd=True)
 
     def _rebuild(self) -> None:
         self._p = self.model.params(noisy=self._noisy, seed=self._seed, id_offset=self._id_offset)

@@ -148,8 +148,14 @@ def _record(
             model._wp_ntab,
         ]
         # record_cmd: build the launch without running it; .launch() runs it
+        # the build's block size (a build with launch bounds cannot run Warp's default 256)
         cmd = wp.launch(
-            kernel, dim=model.num_robots, inputs=inputs, device=model.wp_device, record_cmd=True
+            kernel,
+            dim=model.num_robots,
+            inputs=inputs,
+            device=model.wp_device,
+            block_dim=kernel.module.options.get("block_dim", 256),
+            record_cmd=True,
         )
         state._launches[key] = cmd
     return cmd
