@@ -213,7 +213,6 @@ def _resume_config(args):
     """The config of ``--resume RUN``: the run's own, with only runtime (and, with ``--extend``,
     budget) keys changed. Returns (run, trainer, module, config, rewrite config.yaml)."""
     from .config import config_to_dict, read_preset
-    from .runs import RunDir
 
     run = _open_rundir(args.resume)
     trainer = _run_trainer(run)
@@ -228,6 +227,7 @@ def _resume_config(args):
     else:
         preset, source = read_preset(run.config_path), f"{run.config_path}"
     config = _load(module, preset, args.overrides, source)
+    _absolute_paths(module, config)  # as the run recorded them
     before, after = config_to_dict(saved), config_to_dict(config)
     extend = tuple(getattr(module, "EXTEND_KEYS", ())) if args.extend else ()
     for key in _changed(before, after):
@@ -246,7 +246,7 @@ def _resume_config(args):
                         "to continue it" + (f" with a larger {' / '.join(module.EXTEND_KEYS)}"
                                             if getattr(module, "EXTEND_KEYS", ()) else ""))
     rewrite = any(_get(before, k) != _get(after, k) for k in extend)
-    return RunDir(run.path), trainer, module, config, rewrite
+    return run, trainer, module, config, rewrite
 
 
 def _get(d: dict, key: str):
