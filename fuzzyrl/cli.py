@@ -261,6 +261,12 @@ def cmd_train(args) -> int:
 
     if args.config and "=" in args.config and not Path(args.config).is_file():
         args.overrides, args.config = [args.config, *args.overrides], None  # `train --resume RUN key=value`
+    seen: dict[str, str] = {}
+    for item in args.overrides:  # a key given twice would silently take the last value
+        key = item.split("=", 1)[0].strip()
+        if key in seen:
+            raise UserError(f"{key}: given twice on the command line ({seen[key]}, {item})")
+        seen[key] = item
     if args.resume:
         run, trainer, module, config, rewrite = _resume_config(args)
         if rewrite:

@@ -55,6 +55,8 @@ cases:
   - {id: preset-nested-not-a-mapping, kind: cli, args: [train, nest.yaml], files: {nest.yaml: "trainer: online_fcs\nfcs: 3\n"}, match: "nest\\.yaml: fcs: Merge error: int is not a subclass of FCSParams"}
   - {id: override-huge-integer, kind: cli, args: [train, p1_smoke, "log_every=10000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000000"], match: "log_every: 100000000000\\.\\.\\. \\(401 digits\\) is too large; allowed \\[1, inf\\)"}
   - {id: override-bool-for-int, kind: cli, args: [train, p1_smoke, "seeds=true"], match: "seeds: Value 'True' of type 'bool' could not be converted to Integer|seeds: .*bool"}
+  - {id: preset-duplicate-key, kind: cli, args: [train, dup.yaml], files: {dup.yaml: "trainer: online_fcs\nseeds: 2\nseeds: 3\n"}, match: "dup\\.yaml: not valid YAML: .*found duplicate key seeds"}
+  - {id: override-given-twice, kind: cli, args: [train, p1_smoke, "seeds=2", "seeds=3"], match: "seeds: given twice on the command line \\(seeds=2, seeds=3\\)"}
   # --- P4, PPO, P2, P3, P0
   - {id: p4-runs-huge, kind: cli, args: [train, p4_eq18, "runs=1000"], match: "runs: 1000 runs need about [0-9.]+ GiB \\(estimate\\), more than the memory budget of 16 GiB; at most \\d+"}
   - {id: p4-eval-maps-unknown, kind: cli, args: [train, p4_eq18, "eval_maps=[p4_room, nope]"], match: "eval_maps\\[1\\]: map 'nope'"}
