@@ -43,7 +43,7 @@
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
-#if defined(__AVX2__)
+#if defined(__AVX2__) || defined(__SSE__)
 #include <immintrin.h>
 #endif
 
@@ -61,7 +61,8 @@ typedef struct {
     const int64_t *members, *counters;       /* [G] keyed mode */
     int64_t seed;
     int64_t G, N, L, elite, tsize, arith;
-    int64_t sigma_f32; /* double genes, 0-dim sigma: torch forms sigma * z in float32 */
+    int64_t sigma_f32;  /* double genes, 0-dim sigma: torch forms sigma * z in float32 */
+    int64_t sigma_same; /* sigma[l] is the same for every gene */
     float pc, pm, blx_scale, blx_shift, mut_scale, v_lo, v_hi, sqrt2;
     int64_t check_finite; /* 1: report the first non-finite gene of g0 .. g1-1 in *bad */
     int64_t *bad;         /* flat index into genes, or -1 */
@@ -158,28 +159,48 @@ static inline double ga_ppnd_tail(double q) { /* 0.425 < |q| <= 0.5 - 5e-7 */
     return q < 0 ? -x : x;
 }
 
-/* mutate_gaussian's z for n hit uniforms u (u < pm), in place: v = clamp(u (2 / pm) - 1) in
-   float as torch computes it; erfinv(v) = ppnd((1 + v) / 2) / sqrt(2) in double, rounded to
-   float (so correctly rounded, bar values within ~1e-16 of a float midpoint); times sqrt(2) in
-   float. torch's CPU erfinv (MKL's VML, high accuracy) is 1 ulp off the correctly rounded float
-   for ~0.03% of values. Scratch: q [n] double, tail [n] int32. */
-static void ga_normals(float *restrict u, int64_t n, double *restrict q, int32_t *restrict tail,
-                       float mut_scale, float v_lo, float v_hi, float sqrt2) {
-    for (int64_t i = 0; i < n; ++i) {
-        float v = u[i] * mut_scale - 1.0f;
-        v = v < v_lo ? v_lo : (v > v_hi ? v_hi : v); /* torch.clamp (v is never NaN) */
-        q[i] = 0.5 * (double)v;                     /* p - 1/2, exactly */
+/* idx[0 .. h) = the i in [0, n) with |v[i]| > 0.85, ascending; returns h (room n + 8). Either
+   AS 241 branch is accurate at the seam, so the split need not match |q| <= 0.425 exactly. */
+static int64_t ga_tails(const float *restrict v, int64_t n, int32_t *restrict idx,
+                        const int32_t (*lut)[8]) {
+    int64_t h = 0, i = 0;
+#if defined(__AVX2__)
+    const __m256 lim = _mm256_set1_ps(0.85f), abs = _mm256_castsi256_ps(_mm256_set1_epi32(0x7FFFFFFF));
+    for (; i + 8 <= n; i += 8) {
+        const __m256 x = _mm256_and_ps(_mm256_loadu_ps(v + i), abs);
+        const int m = _mm256_movemask_ps(_mm256_cmp_ps(x, lim, _CMP_GT_OQ));
+        const __m256i at = _mm256_loadu_si256((const __m256i *)lut[m]);
+        _mm256_storeu_si256((__m256i *)(idx + h), _mm256_add_epi32(at, _mm256_set1_epi32((int32_t)i)));
+        h += __builtin_popcount((unsigned)m);
     }
-    int64_t nt = 0;
-    for (int64_t i = 0; i < n; ++i) { /* branch-free compaction of the tail cases (~15%) */
-        tail[nt] = (int32_t)i;
-        nt += q[i] > 0.425 || q[i] < -0.425;
+#else
+    (void)lut;
+#endif
+    for (; i < n; ++i) {
+        idx[h] = (int32_t)i;
+        h += fabsf(v[i]) > 0.85f;
     }
-    for (int64_t i = 0; i < n; ++i) u[i] = (float)(ga_ppnd_central(q[i]) * 0.70710678118654752440);
-    for (int64_t t = 0; t < nt; ++t) q[t] = q[tail[t]];
+    return h;
+}
+
+/* mutate_gaussian's z for the n hit uniforms u[hits[t]] (u < pm), into z [n]: v = clamp(u (2 / pm)
+   - 1) in float as torch computes it; erfinv(v) = ppnd((1 + v) / 2) / sqrt(2) in double, rounded
+   to float (so correctly rounded, bar values within ~1e-16 of a float midpoint); times sqrt(2)
+   in float. torch's CPU erfinv (MKL's VML, high accuracy) is 1 ulp off the correctly rounded
+   float for ~0.03% of values. Scratch: tail [n + 8] int32, q [n] double. */
+static void ga_normals(const float *restrict u, const int32_t *restrict hits, float *restrict z,
+                       int64_t n, int32_t *restrict tail, double *restrict q, float mut_scale,
+                       float v_lo, float v_hi, float sqrt2, const int32_t (*lut)[8]) {
+    for (int64_t t = 0; t < n; ++t) {
+        float v = (hits ? u[hits[t]] : u[t]) * mut_scale - 1.0f;
+        z[t] = v < v_lo ? v_lo : (v > v_hi ? v_hi : v); /* torch.clamp (v is never NaN) */
+    }
+    const int64_t nt = ga_tails(z, n, tail, lut);
+    for (int64_t t = 0; t < nt; ++t) q[t] = 0.5 * (double)z[tail[t]]; /* p - 1/2, exactly */
+    for (int64_t t = 0; t < n; ++t)
+        z[t] = (float)(ga_ppnd_central(0.5 * (double)z[t]) * 0.70710678118654752440) * sqrt2;
     for (int64_t t = 0; t < nt; ++t) q[t] = ga_ppnd_tail(q[t]) * 0.70710678118654752440;
-    for (int64_t t = 0; t < nt; ++t) u[tail[t]] = (float)q[t];
-    for (int64_t i = 0; i < n; ++i) u[i] = u[i] * sqrt2;
+    for (int64_t t = 0; t < nt; ++t) z[tail[t]] = (float)q[t] * sqrt2;
 }
 
 /* test helpers: keyed uniforms (index i0 ..) and mutation normals, for tests/test_ga_native.py */
@@ -187,12 +208,17 @@ void ga_hash_fill(float *u, int64_t seed, int64_t member, int64_t counter, int64
     ga_fill(u, ga_key(seed, member, counter), i0, n);
 }
 
+static void ga_lut_init(int32_t (*lut)[8]);
+
 int ga_mutation_z(const float *u, float *z, int64_t n, float mut_scale, float v_lo, float v_hi,
                   float sqrt2) {
-    void *b = malloc((size_t)(n > 0 ? n : 1) * (sizeof(double) + sizeof(int32_t)));
+    char *b = (char *)malloc((size_t)(n + 8) * (sizeof(double) + sizeof(int32_t)) + 256 * 32);
     if (!b) return 1;
-    memcpy(z, u, (size_t)n * sizeof(float));
-    ga_normals(z, n, (double *)b, (int32_t *)((double *)b + n), mut_scale, v_lo, v_hi, sqrt2);
+    int32_t(*lut)[8] = (int32_t(*)[8])b;
+    ga_lut_init(lut);
+    double *q = (double *)(b + 256 * 32);
+    ga_normals(u, NULL, z, n, (int32_t *)(q + n + 8), q, mut_scale, v_lo, v_hi, sqrt2,
+               (const int32_t(*)[8])lut);
     free(b);
     return 0;
 }
@@ -293,15 +319,23 @@ static int ga_scratch_alloc(ga_scratch *sc, const ga_job *j) {
 static void ga_scratch_free(ga_scratch *sc) { free(sc->block); }
 
 #define GA_T float
+#define GA_U uint32_t
+#define GA_EXP 0x7F800000u
 #define GA_S f32
 #include __FILE__
 #undef GA_T
+#undef GA_U
+#undef GA_EXP
 #undef GA_S
 
 #define GA_T double
+#define GA_U uint64_t
+#define GA_EXP 0x7FF0000000000000ull
 #define GA_S f64
 #include __FILE__
 #undef GA_T
+#undef GA_U
+#undef GA_EXP
 #undef GA_S
 
 #else /* ================================================= second pass: the type-generic body */
@@ -314,10 +348,17 @@ static void GA_CAT(ga_mutate, GA_S)(const ga_job *j, GA_T *restrict x, const flo
     int32_t *restrict hits = sc->hits;
     float *restrict uh = sc->uh;
     if (j->pm > 0.0f) {
-        const int64_t h = ga_hits(u, KL, j->pm, hits, (const int32_t(*)[8])sc->lut);
-        for (int64_t t = 0; t < h; ++t) uh[t] = u[hits[t]];
-        ga_normals(uh, h, sc->q, sc->tail, j->mut_scale, j->v_lo, j->v_hi, j->sqrt2);
+        const int32_t(*lut)[8] = (const int32_t(*)[8])sc->lut;
+        const int64_t h = ga_hits(u, KL, j->pm, hits, lut);
+        ga_normals(u, hits, uh, h, sc->tail, sc->q, j->mut_scale, j->v_lo, j->v_hi, j->sqrt2, lut);
         const double inv_l = 1.0 / (double)L;
+        if (j->sigma_same) { /* one sigma for every gene: no gene index needed */
+            const GA_T s0 = sig[0];
+            if (j->sigma_f32)
+                for (int64_t t = 0; t < h; ++t) x[hits[t]] = x[hits[t]] + (GA_T)((float)s0 * uh[t]);
+            else
+                for (int64_t t = 0; t < h; ++t) x[hits[t]] = x[hits[t]] + s0 * (GA_T)uh[t];
+        } else
         for (int64_t t = 0; t < h; ++t) {
             const int64_t i = hits[t];
             int64_t l = i - L * (int64_t)((double)i * inv_l); /* i mod L, off by at most one */
@@ -327,13 +368,34 @@ static void GA_CAT(ga_mutate, GA_S)(const ga_job *j, GA_T *restrict x, const flo
         }
     }
     const GA_T *restrict lo = (const GA_T *)j->low, *restrict hi = (const GA_T *)j->high;
+    /* torch.clamp's vector kernel: max(x, lo) keeps lo on ties, NaN propagates */
     for (int64_t r = 0; r < KL; r += L) {
         GA_T *restrict xr = x + r;
-        if (lo) /* torch.clamp's vector kernel: max(x, lo) keeps lo on ties, NaN propagates */
+        if (lo && hi)
+            for (int64_t l = 0; l < L; ++l) {
+                const GA_T v = (xr[l] > lo[l] || xr[l] != xr[l]) ? xr[l] : lo[l];
+                xr[l] = (v < hi[l] || v != v) ? v : hi[l];
+            }
+        else if (lo)
             for (int64_t l = 0; l < L; ++l) xr[l] = (xr[l] > lo[l] || xr[l] != xr[l]) ? xr[l] : lo[l];
-        if (hi)
+        else if (hi)
             for (int64_t l = 0; l < L; ++l) xr[l] = (xr[l] < hi[l] || xr[l] != xr[l]) ? xr[l] : hi[l];
     }
+}
+
+/* whether a + gamma * 0 (b - a) == a and b - gamma * 0 (b - a) == b for every gene, whatever
+   the sign of the zero: a, b nonzero and b - a finite (bit tests, so that the loop vectorises) */
+static int GA_CAT(ga_blx_plain, GA_S)(const GA_T *restrict a, const GA_T *restrict b, int64_t L) {
+    GA_U bad = 0;
+    for (int64_t l = 0; l < L; ++l) {
+        const GA_T w = b[l] - a[l];
+        GA_U ua, ub, uw;
+        memcpy(&ua, a + l, sizeof ua);
+        memcpy(&ub, b + l, sizeof ub);
+        memcpy(&uw, &w, sizeof uw);
+        bad |= (GA_U)((GA_U)(ua << 1) == 0) | (GA_U)((GA_U)(ub << 1) == 0) | (GA_U)((uw & GA_EXP) == GA_EXP);
+    }
+    return bad == 0;
 }
 
 /* BLX-alpha children of one pair: c1 = a + d, c2 = b - d (c2 NULL: dropped) */
@@ -409,11 +471,7 @@ static void GA_CAT(ga_population, GA_S)(const ga_job *j, int64_t g, ga_scratch *
         } else {
             /* gamma = (...) * 0: c1 = a + (+-0) (b - a) is a, unless a or b is 0 or b - a is not
                finite (then the sign of the zero shows): only those genes need their factor */
-            int plain = 1;
-            for (int64_t l = 0; l < L; ++l) {
-                const GA_T w = b[l] - a[l];
-                plain &= (a[l] != 0) & (b[l] != 0) & (w - w == 0);
-            }
+            const int plain = GA_CAT(ga_blx_plain, GA_S)(a, b, L);
             memcpy(c1, a, (size_t)L * sizeof(GA_T));
             if (c2) memcpy(c2, b, (size_t)L * sizeof(GA_T));
             if (!plain)
@@ -439,9 +497,13 @@ static void GA_CAT(ga_population, GA_S)(const ga_job *j, int64_t g, ga_scratch *
 static int64_t GA_CAT(ga_first_bad, GA_S)(const ga_job *j, int64_t g) {
     const int64_t n = j->N * j->L;
     const GA_T *x = (const GA_T *)j->genes + g * n;
-    int ok = 1;
-    for (int64_t i = 0; i < n; ++i) ok &= x[i] - x[i] == 0; /* false for NaN and +-inf */
-    if (ok) return -1;
+    GA_U bad = 0;
+    for (int64_t i = 0; i < n; ++i) { /* exponent all ones: NaN or +-inf */
+        GA_U b;
+        memcpy(&b, x + i, sizeof b);
+        bad |= (GA_U)((b & GA_EXP) == GA_EXP);
+    }
+    if (!bad) return -1;
     for (int64_t i = 0; i < n; ++i)
         if (!(x[i] - x[i] == 0)) return g * n + i;
     return -1;
@@ -451,7 +513,14 @@ int GA_CAT(ga_offspring, GA_S)(const ga_job *j) {
     ga_scratch sc;
     if (ga_scratch_alloc(&sc, j)) return 1;
     *j->bad = -1;
+    const int64_t bytes = j->N * j->L * (int64_t)sizeof(GA_T);
     for (int64_t g = j->g0; g < j->g1; ++g) {
+#if defined(__SSE__)
+        if (g + 1 < j->g1) { /* the next population's genes into L2 while this one computes */
+            const char *nx = (const char *)j->genes + (g + 1) * bytes;
+            for (int64_t o = 0; o < bytes; o += 64) _mm_prefetch(nx + o, _MM_HINT_T1);
+        }
+#endif
         if (j->check_finite && *j->bad < 0) *j->bad = GA_CAT(ga_first_bad, GA_S)(j, g);
         GA_CAT(ga_population, GA_S)(j, g, &sc);
     }

@@ -95,6 +95,7 @@ class _Job(ctypes.Structure):
         ("tsize", ctypes.c_int64),
         ("arith", ctypes.c_int64),
         ("sigma_f32", ctypes.c_int64),
+        ("sigma_same", ctypes.c_int64),
         ("pc", ctypes.c_float),
         ("pm", ctypes.c_float),
         ("blx_scale", ctypes.c_float),
@@ -236,6 +237,15 @@ def _sigma_bounds(genes: Tensor, config, low, high) -> tuple[Tensor, bool, Tenso
     return expand(sig), f32, expand(low), expand(high)
 
 
+def _overlaps(out: Tensor, genes: Tensor) -> bool:
+    """Whether contiguous ``out`` overlaps the storage of ``genes`` (conservative for views)."""
+    o0 = out.data_ptr()
+    o1 = o0 + out.numel() * out.element_size()
+    g0 = genes.untyped_storage().data_ptr()
+    g1 = g0 + genes.untyped_storage().nbytes()
+    return o0 < g1 and g0 < o1
+
+
 def _draw(rng, G: int, shape: tuple[int, ...]) -> Tensor:
     u = rng.uniform(shape)
     if tuple(u.shape) != (G, *shape):
@@ -275,6 +285,7 @@ def ga_offspring_native(
     high: Tensor | None = None,
     strict: bool = False,
     check_finite: bool = True,
+    out: Tensor | None = None,
 ) -> Tensor:
     """:func:`fuzzyrl.ga.ga_offspring` in one fused native pass (see the module docstring).
 
@@ -287,12 +298,22 @@ def ga_offspring_native(
             path cannot run these arguments.
         check_finite: refuse NaN/inf genes with ga_offspring's ``ValueError``, checked inside
             the kernel (no extra pass over the genes, no host sync).
+        out: optional contiguous ``[G, N, L]`` buffer of the genes' dtype to write the result
+            into (not overlapping ``genes``). A loop that alternates two buffers saves the
+            page faults of a fresh 20 MB tensor per generation (G = 1024, N = 50, L = 100:
+            most of the call's time on a busy VM); the caller must then not keep old genes.
 
     Returns:
         ``[G, N, L]``: the ``e`` elites, then the children; or ``NotImplemented`` (nothing was
         drawn from ``rng``).
     """
     reason = _why_not(genes, fitness, rng, config, low, high)
+    if reason is None and out is not None:
+        if not isinstance(out, Tensor) or out.shape != genes.shape or out.dtype != genes.dtype \
+                or out.device.type != "cpu" or not out.is_contiguous():
+            reason = f"out: must be a contiguous CPU {genes.dtype} tensor of shape {tuple(genes.shape)}"
+        elif _overlaps(out, genes):
+            reason = "out: must not overlap genes"
     if reason is not None:
         if strict:
             raise ValueError(f"backend='native': {reason}")
@@ -313,7 +334,7 @@ def ga_offspring_native(
         u = [x.contiguous() for x in u]
     x = genes.contiguous()
     fit = fitness.to(torch.float64).contiguous()
-    out = torch.empty_like(x)
+    out = torch.empty_like(x) if out is None else out
     members = rng.members.contiguous() if keyed else None
     counters = rng.counters.contiguous() if keyed else None
     ptr = lambda t: None if t is None else t.data_ptr()  # noqa: E731
@@ -323,6 +344,7 @@ def ga_offspring_native(
         low=ptr(lo), high=ptr(hi), u_sel=ptr(u[0]), u_do=ptr(u[1]), u_x=ptr(u[2]), u_mut=ptr(u[3]),
         members=ptr(members), counters=ptr(counters), seed=rng.seed if keyed else 0,
         G=G, N=N, L=L, elite=e, tsize=k, arith=int(arith), sigma_f32=int(sig_f32),
+        sigma_same=int(L == 0 or bool((sig == sig[0]).all())),
         pc=float(config.pc), pm=pm, blx_scale=1.0 + 2.0 * float(config.alpha), blx_shift=float(config.alpha),
         mut_scale=2.0 / pm if pm > 0 else 0.0, v_lo=-1.0 + _EPS_V, v_hi=1.0 - _EPS_V, sqrt2=math.sqrt(2.0),
     )  # fmt: skip
