@@ -39,8 +39,8 @@ CASES = {
     "approach_ball": ("p0_smoke", ["fuzzy_q.stage_episodes=[1,1,1]", "fuzzy_q.steps=20", "ga.population=6",
                                    "ga.generations=6", "ga.trials=3", "checkpoint_every=1", "compare_increments=false",
                                    "fsm_fields=8", "fsm_steps=100", "plots=false"], "ga_main.pt"),
-    "dogged": ("p3_approach", ["runs=2", "session_steps=300", "eval_episodes=1", "task.max_steps=200",
-                               "log_every=20", "plots=false"], "last.pt"),
+    "dogged": ("p3_approach", ["runs=2", "session_steps=400", "eval_episodes=1", "task.max_steps=200",
+                               "log_every=20", "checkpoint_every=100", "plots=false"], "session.pt"),
 }
 
 # files that hold wall-clock time by design, and the fields that hold it (compared without them)
@@ -48,7 +48,7 @@ WALL = {
     "approach_ball": {"results.json": ["wall_s"], "checkpoints/ga_main.pt": ["wall"]},
     "ppo": {"metrics.csv": ["wall_s"], "results.json": ["wall_s"], "checkpoints/last.pt": ["wall_s"],
             "logs/ppo/scalars/wall_s.csv": None},  # None: the whole file is a wall-time series
-    "dogged": {"results.json": ["wall_seconds_session"]},
+    "dogged": {"results.json": ["wall_seconds_session"], "checkpoints/session.pt": ["wall_s"]},
 }
 
 
@@ -127,7 +127,7 @@ def test_killed_and_resumed_equals_uninterrupted(trainer, tmp_path):
     run_b = _kill_after_checkpoint(b, tmp_path / "b", checkpoint)
     _finish(a, f"uninterrupted {trainer}")
     out = _finish(_cli("train", "--resume", str(run_b), cwd=work), f"resumed {trainer}")
-    assert "resumed" in out or trainer == "dogged", out[-500:]  # P3 restarts its session (no mid-session checkpoint)
+    assert "resumed" in out, out[-500:]
     run_a = _only_run(tmp_path / "a")
     fa, fb = _files(run_a), _files(run_b)
     assert sorted(fa) == sorted(fb)

@@ -12,10 +12,12 @@ the most confident (:mod:`fuzzyrl.algorithms.dogged`); the platform executes it;
 learns the demonstrated steps; the presence schedule (or a key, ``presence.mode=keys``) decides
 whether the teacher is there next step. Every step's controller and request are counted.
 
-Resume: a session has no checkpoint before its end (the SOGPs, the worlds and the presence
-schedules are checkpointed once, after the session), so ``fuzzyrl train --resume RUN`` of a
-killed run starts the session again from step 0 with ``metrics.csv`` cleared; the run is
-deterministic, so it ends as an uninterrupted one.
+Resume: every ``checkpoint_every`` steps of a scheduled session, ``checkpoints/session.pt``
+holds the SOGPs, the presence schedules, the worlds' and the task's state and the session's
+counters (the world's random draws are keyed on its own counters, so they continue exactly);
+``fuzzyrl train --resume RUN`` continues from there with ``metrics.csv`` cut to that step, and
+ends as an uninterrupted run. A session taught at the keyboard (``presence.mode=keys``) and the
+trap curve (``eval_after_demos``) have no mid-session checkpoint: they start again.
 
 Results (``results.md``): evaluation success of learner and teacher, demonstrations and
 teaching time per session (P3 fig 6), roughness of the executed outputs (mean squared second
@@ -45,7 +47,7 @@ from fuzzyrl.algorithms.dogged import (
 from fuzzyrl.config import ConfigError, check_memory, check_range
 from fuzzyrl.envs.legged.p3_tasks import P3Task, P3TaskConfig
 from fuzzyrl.envs.legged.p3_world import P3World, P3WorldConfig
-from fuzzyrl.runs import RunDir, atomic_write_text, save_checkpoint
+from fuzzyrl.runs import RunDir, atomic_write_text, load_checkpoint, save_checkpoint
 
 PAPER = {  # what P3 reports (qualitative; fig 6's axes are not legible in the text we have)
     "approach": "learned with interactive correction; the learned output is smoother than the teacher's",
@@ -80,6 +82,8 @@ class Config:
     """trap only: instead of a schedule, demonstrate whole episodes and evaluate after these counts"""
     log_every: int = 150
     """steps between metrics rows"""
+    checkpoint_every: int = 900
+    """steps between session checkpoints (resumable; scheduled presence only)"""
     plots: bool = True
     """write the PNG plots"""
     threads: int = 1
@@ -92,6 +96,7 @@ class Config:
         check_range("session_steps", self.session_steps, 1, 10**8)
         check_range("eval_episodes", self.eval_episodes, 1, 10000)
         check_range("log_every", self.log_every, 1)
+        check_range("checkpoint_every", self.checkpoint_every, 1)
         check_range("seed", self.seed, 0, 2**31 - 1)
         check_range("threads", self.threads, 1, 1024)
         if self.eval_after_demos:
@@ -101,6 +106,8 @@ class Config:
                 raise ConfigError(f"eval_after_demos: needs increasing counts >= 1, got {self.eval_after_demos}")
 
 
+_TASK_STATE = ("mode", "clock", "good", "last_indicator", "_walk", "_next_mode")
+"""the P3Task attributes a session checkpoint holds (the world's are its ``snapshot()``)"""
 RUN_BYTES = 8 << 20
 """memory estimate per run [bytes]: its SOGP, world and records (measured 6.5 MB at the defaults)"""
 
@@ -153,13 +160,29 @@ def train(config: Config, run: RunDir) -> dict:
     teach_curve = []  # (minutes, teacher seconds per run [P])
     strip = torch.zeros(config.session_steps, min(P, 8), dtype=torch.int8)  # who controlled, runs 0..7
     strip_req = torch.zeros(config.session_steps, min(P, 8), dtype=torch.bool)
-    run.metrics().reset()  # no mid-session checkpoint: a resumed run starts the session again
+    start, elapsed = 0, 0.0
+    ck = run.checkpoint_path("session")
+    if ck.is_file() and not keys:  # resume: the session's state at its last checkpoint
+        state = load_checkpoint(ck, map_location=config.device)
+        start, elapsed = state["step"], state["wall_s"]
+        dl.learner.load_state_dict(state["learner"])
+        pres.load_state_dict(state["presence"])
+        task.world.restore(state["world"])
+        for k, v in state["task"].items():
+            setattr(task, k, v.clone())
+        counts, requests, episodes, successes = (state[k] for k in ("counts", "requests", "episodes", "successes"))
+        strip, strip_req = state["strip"], state["strip_req"]
+        teach_curve = list(zip(state["curve_minutes"], state["curve_used"].unbind(0)))
+        run.metrics().truncate(lambda row: int(row["step"]) <= start)
+        print(f"resumed from step {start}")
+    else:  # a fresh start (also after a kill before the first checkpoint)
+        run.metrics().reset()
     metrics = run.metrics()
     dt = config.world.dt
-    t0 = time.time()
-    bar = tqdm(range(config.session_steps), desc=f"P3 {config.task.name}", unit="step", mininterval=2.0,
-               disable=keys)
-    t = -1
+    t0 = time.time() - elapsed
+    bar = tqdm(range(start, config.session_steps), desc=f"P3 {config.task.name}", unit="step", mininterval=2.0,
+               disable=keys, initial=start, total=config.session_steps)
+    t = start - 1
     for t in bar:
         # ALGO LOGIC: perceive, propose, arbitrate, execute, learn
         x = task.observe()
@@ -189,6 +212,14 @@ def train(config: Config, run: RunDir) -> dict:
                        successes=float(successes.double().mean()))
             metrics.write(row)
             bar.set_postfix(teach=f"{row['teacher_seconds']:.0f}s", learner=f"{row['learner_frac']:.2f}")
+        if not keys and (t + 1) % config.checkpoint_every == 0 and t + 1 < config.session_steps:
+            save_checkpoint(ck, {
+                "step": t + 1, "wall_s": time.time() - t0, "learner": dl.learner.state_dict(),
+                "presence": pres.state_dict(), "world": task.world.snapshot(),
+                "task": {k: getattr(task, k) for k in _TASK_STATE if hasattr(task, k)},
+                "counts": counts, "requests": requests, "episodes": episodes, "successes": successes,
+                "strip": strip, "strip_req": strip_req, "curve_minutes": [m for m, _ in teach_curve],
+                "curve_used": torch.stack([u for _, u in teach_curve]) if teach_curve else torch.zeros(0, P)})
         if keys and pres.quit:
             break
     bar.close()
