@@ -73,13 +73,19 @@ _cuda_kernels: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # model 
 
 
 def cuda_variant(model: Model) -> str:
-    """The CUDA build for this model: :data:`CUDA_KERNEL_ENV` if set, else ``baked/128x4`` for a
-    small ray table (P1's 21 rays) and ``rcp/128x4`` otherwise (P4's 193)."""
+    """The CUDA build for this model: :data:`CUDA_KERNEL_ENV` if set, else ``baked_rcp/128x4``
+    for a small ray table (P1's 21 rays) and ``rcp/128x4`` otherwise (P4's 193).
+
+    Measured (benchmarks/results/gpu_2026-12-21.md, one H200, 16.8 M robots with P1's sensors):
+    ``plain`` 4.6e8, ``baked/128x4`` 1.4e9 (bit-exact arithmetic), ``baked_rcp/128x4`` 1.9e9
+    robot-steps/s; P4 at 1 M robots: ``plain`` 2.6e7, ``rcp/128x4`` 3.6e7, ``fast/128x4`` 5.8e7
+    (fast math; a grazing beam can flip between hit and miss against the CPU, so not the default).
+    """
     env = os.environ.get(CUDA_KERNEL_ENV)
     if env:
         return env
     real = int((model.ray_sensor >= 0).sum())
-    return "baked/128x4" if real <= BAKED_MAX_RAYS else "rcp/128x4"
+    return "baked_rcp/128x4" if real <= BAKED_MAX_RAYS else "rcp/128x4"
 
 
 def _kernel(model: Model):
