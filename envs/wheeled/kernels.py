@@ -41,7 +41,12 @@ Noise is keyed on (seed, robot id, tick, stream) through :func:`fuzzyrl.envs.noi
 so robot ``i`` draws the same numbers in a batch of 8 or of 4096, on CPU or CUDA.
 
 Kernels are specialised at compile time on the footprint and the ray clusters, built on first
-use by :func:`step_kernel` and cached (in memory, and by Warp on disk).
+use by :func:`step_kernel` and cached (in memory, and by Warp on disk). The CPU runs the
+``plain`` build; CUDA runs other builds of the same physics (:data:`VARIANTS`: unrolled ray loops,
+the ray table compiled in with one running minimum per sensor, one reciprocal per ray test,
+launch bounds), because a GPU keeps the CPU build's per-thread ray arrays in local memory and its
+194 registers a thread allow one block per multiprocessor (measured in
+``benchmarks/results/gpu_2026-12-21.md``).
 """
 
 from __future__ import annotations
