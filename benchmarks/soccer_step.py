@@ -16,6 +16,9 @@ Each row reports wall-clock and process-CPU-time rates, best of ``--repeats`` ru
 torch thread the CPU-time rate is the per-core rate (the box may be shared: the load average is
 printed with the results).
 
+On CUDA, ``--cuda-kernels plain,plain/128x4,unroll/128x4`` times several builds of the step
+(``warp[BUILD]``; ``plain`` is the CPU build, see ``envs/legged/kernels.py`` CUDA_VARIANTS).
+
     python benchmarks/soccer_step.py                       # CPU, N = 1 .. 65536
     python benchmarks/soccer_step.py --device cuda --sizes 1024,65536,1048576,16777216
     fuzzyrl bench soccer --json

@@ -20,6 +20,11 @@ Peers, in one run:
 (d) ``torchrl``: ``WheeledEnv.rollout`` (random actions from the action spec), TorchRL's own
     loop, through the same kernel.
 
+On CUDA, ``--cuda-kernels plain,baked_rcp/128x4,...`` times several builds of the step kernel in
+one run from the same state (``warp[BUILD]`` columns; ``plain`` is the CPU build, the baseline; see
+``envs/wheeled/kernels.py`` VARIANTS), and ``--preset p4`` switches to the Pioneer with the
+177-beam laser and 16 sonars in ``p4_room`` (the torch peer models the disc robot only).
+
 Ratios: ``a/b``, ``a/c`` and ``d/a``. Timings are the best of ``--repeats`` runs (the box is
 shared; the load average is printed). Warp's CPU backend runs a launch on one core, and every
 peer here runs on one thread, so each CPU row gives robot-steps per second of wall time and
