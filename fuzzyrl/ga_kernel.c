@@ -64,6 +64,7 @@ typedef struct {
     int64_t sigma_f32;  /* double genes, 0-dim sigma: torch forms sigma * z in float32 */
     int64_t sigma_same; /* sigma[l] is the same for every gene */
     float pc, pm, blx_scale, blx_shift, mut_scale, v_lo, v_hi, sqrt2;
+    int64_t stream;       /* 1: write the output with non-temporal stores (it exceeds the cache) */
     int64_t check_finite; /* 1: report the first non-finite gene of g0 .. g1-1 in *bad */
     int64_t *bad;         /* flat index into genes, or -1 */
     int64_t g0, g1;
@@ -183,24 +184,23 @@ static int64_t ga_tails(const float *restrict v, int64_t n, int32_t *restrict id
     return h;
 }
 
-/* mutate_gaussian's z for the n hit uniforms u[hits[t]] (u < pm), into z [n]: v = clamp(u (2 / pm)
-   - 1) in float as torch computes it; erfinv(v) = ppnd((1 + v) / 2) / sqrt(2) in double, rounded
-   to float (so correctly rounded, bar values within ~1e-16 of a float midpoint); times sqrt(2)
-   in float. torch's CPU erfinv (MKL's VML, high accuracy) is 1 ulp off the correctly rounded
-   float for ~0.03% of values. Scratch: tail [n + 8] int32, q [n] double. */
-static void ga_normals(const float *restrict u, const int32_t *restrict hits, float *restrict z,
-                       int64_t n, int32_t *restrict tail, double *restrict q, float mut_scale,
-                       float v_lo, float v_hi, float sqrt2, const int32_t (*lut)[8]) {
+/* mutate_gaussian's z for n hit uniforms u (u < pm), in place: v = clamp(u (2 / pm) - 1) in
+   float as torch computes it; erfinv(v) = ppnd((1 + v) / 2) / sqrt(2) in double, rounded to
+   float (so correctly rounded, bar values within ~1e-16 of a float midpoint); times sqrt(2) in
+   float. torch's CPU erfinv (MKL's VML, high accuracy) is 1 ulp off the correctly rounded float
+   for ~0.03% of values. Scratch: v [n] float, tail [n + 8] int32, q [n] double. */
+static void ga_normals(float *restrict u, int64_t n, float *restrict vb, int32_t *restrict tail,
+                       double *restrict q, float mut_scale, float v_lo, float v_hi, float sqrt2,
+                       const int32_t (*lut)[8]) {
     for (int64_t t = 0; t < n; ++t) {
-        float v = (hits ? u[hits[t]] : u[t]) * mut_scale - 1.0f;
-        z[t] = v < v_lo ? v_lo : (v > v_hi ? v_hi : v); /* torch.clamp (v is never NaN) */
+        float v = u[t] * mut_scale - 1.0f;
+        v = v < v_lo ? v_lo : (v > v_hi ? v_hi : v); /* torch.clamp (v is never NaN) */
+        vb[t] = v;
+        u[t] = (float)(ga_ppnd_central(0.5 * (double)v) * 0.70710678118654752440) * sqrt2;
     }
-    const int64_t nt = ga_tails(z, n, tail, lut);
-    for (int64_t t = 0; t < nt; ++t) q[t] = 0.5 * (double)z[tail[t]]; /* p - 1/2, exactly */
-    for (int64_t t = 0; t < n; ++t)
-        z[t] = (float)(ga_ppnd_central(0.5 * (double)z[t]) * 0.70710678118654752440) * sqrt2;
-    for (int64_t t = 0; t < nt; ++t) q[t] = ga_ppnd_tail(q[t]) * 0.70710678118654752440;
-    for (int64_t t = 0; t < nt; ++t) z[tail[t]] = (float)q[t] * sqrt2;
+    const int64_t nt = ga_tails(vb, n, tail, lut);
+    for (int64_t t = 0; t < nt; ++t) q[t] = ga_ppnd_tail(0.5 * (double)vb[tail[t]]) * 0.70710678118654752440;
+    for (int64_t t = 0; t < nt; ++t) u[tail[t]] = (float)q[t] * sqrt2;
 }
 
 /* test helpers: keyed uniforms (index i0 ..) and mutation normals, for tests/test_ga_native.py */
@@ -212,12 +212,14 @@ static void ga_lut_init(int32_t (*lut)[8]);
 
 int ga_mutation_z(const float *u, float *z, int64_t n, float mut_scale, float v_lo, float v_hi,
                   float sqrt2) {
-    char *b = (char *)malloc((size_t)(n + 8) * (sizeof(double) + sizeof(int32_t)) + 256 * 32);
+    char *b = (char *)malloc((size_t)(n + 8) * (sizeof(double) + 2 * sizeof(int32_t)) + 256 * 32);
     if (!b) return 1;
     int32_t(*lut)[8] = (int32_t(*)[8])b;
     ga_lut_init(lut);
     double *q = (double *)(b + 256 * 32);
-    ga_normals(u, NULL, z, n, (int32_t *)(q + n + 8), q, mut_scale, v_lo, v_hi, sqrt2,
+    int32_t *tail = (int32_t *)(q + n + 8);
+    memcpy(z, u, (size_t)n * sizeof(float));
+    ga_normals(z, n, (float *)(tail + n + 8), tail, q, mut_scale, v_lo, v_hi, sqrt2,
                (const int32_t(*)[8])lut);
     free(b);
     return 0;
@@ -261,16 +263,19 @@ static void ga_lut_init(int32_t (*lut)[8]) {
     }
 }
 
-/* idx[0 .. h) = the i in [0, n) with u[i] < pm, ascending; returns h (idx has room n + 8) */
+/* idx[0 .. h) = the i in [0, n) with u[i] < pm, ascending, and uh[0 .. h) = those u[i];
+   returns h (idx and uh have room for n + 8) */
 static int64_t ga_hits(const float *restrict u, int64_t n, float pm, int32_t *restrict idx,
-                       const int32_t (*lut)[8]) {
+                       float *restrict uh, const int32_t (*lut)[8]) {
     int64_t h = 0, i = 0;
 #if defined(__AVX2__)
     const __m256 pv = _mm256_set1_ps(pm);
     for (; i + 8 <= n; i += 8) {
-        const int m = _mm256_movemask_ps(_mm256_cmp_ps(_mm256_loadu_ps(u + i), pv, _CMP_LT_OQ));
+        const __m256 x = _mm256_loadu_ps(u + i);
+        const int m = _mm256_movemask_ps(_mm256_cmp_ps(x, pv, _CMP_LT_OQ));
         const __m256i at = _mm256_loadu_si256((const __m256i *)lut[m]);
         _mm256_storeu_si256((__m256i *)(idx + h), _mm256_add_epi32(at, _mm256_set1_epi32((int32_t)i)));
+        _mm256_storeu_ps(uh + h, _mm256_permutevar8x32_ps(x, at));
         h += __builtin_popcount((unsigned)m);
     }
 #else
@@ -278,9 +283,27 @@ static int64_t ga_hits(const float *restrict u, int64_t n, float pm, int32_t *re
 #endif
     for (; i < n; ++i) { /* branch-free */
         idx[h] = (int32_t)i;
+        uh[h] = u[i];
         h += u[i] < pm;
     }
     return h;
+}
+
+/* memcpy with non-temporal stores where 32-byte aligned (plain stores at the edges) */
+static void ga_stream(void *dst, const void *src, int64_t bytes) {
+    char *d = (char *)dst;
+    const char *sp = (const char *)src;
+#if defined(__AVX__)
+    int64_t head = (int64_t)((32 - ((uintptr_t)d & 31)) & 31);
+    if (head > bytes) head = bytes;
+    memcpy(d, sp, (size_t)head);
+    int64_t i = head;
+    for (; i + 32 <= bytes; i += 32)
+        _mm256_stream_si256((__m256i *)(d + i), _mm256_loadu_si256((const __m256i *)(sp + i)));
+    memcpy(d + i, sp + i, (size_t)(bytes - i));
+#else
+    memcpy(d, sp, (size_t)bytes);
+#endif
 }
 
 /* per-thread scratch: rank order and merge buffer [N], fitness [N], winners [2P], uniforms for
@@ -288,7 +311,8 @@ static int64_t ga_hits(const float *restrict u, int64_t n, float pm, int32_t *re
 typedef struct {
     int64_t *order, *tmp, *win;
     double *f, *q;
-    float *u, *um, *uh;
+    void *child; /* [K, L] children, built here when streaming the output */
+    float *u, *um, *uh, *vb;
     int32_t *hits, *tail;
     int32_t (*lut)[8];
     void *block;
@@ -297,7 +321,7 @@ typedef struct {
 static int ga_scratch_alloc(ga_scratch *sc, const ga_job *j) {
     const int64_t N = j->N, L = j->L, K = N - j->elite, P = (K + 1) / 2, k = j->tsize;
     const int64_t nu = 2 * P * k > P + L ? 2 * P * k : P + L, KL = K * L;
-    const size_t bytes = (size_t)(3 * N + 2 * P + KL) * 8 + (size_t)(nu + 4 * KL + 16) * 4 + 256 * 8 * 4 + 64;
+    const size_t bytes = (size_t)(3 * N + 2 * P + 2 * KL + 4) * 8 + (size_t)(nu + 5 * KL + 32) * 4 + 256 * 8 * 4 + 64;
     char *m = (char *)malloc(bytes);
     if (!m) return 1;
     sc->block = m;
@@ -306,9 +330,11 @@ static int ga_scratch_alloc(ga_scratch *sc, const ga_job *j) {
     sc->win = (int64_t *)m; m += 2 * P * 8;
     sc->f = (double *)m; m += N * 8;
     sc->q = (double *)m; m += KL * 8;
+    sc->child = (void *)(((uintptr_t)m + 31) & ~(uintptr_t)31); m += KL * 8 + 32;
     sc->u = (float *)m; m += nu * 4;
     sc->um = (float *)m; m += KL * 4;
-    sc->uh = (float *)m; m += KL * 4;
+    sc->uh = (float *)m; m += (KL + 8) * 4;
+    sc->vb = (float *)m; m += (KL + 8) * 4;
     sc->hits = (int32_t *)m; m += (KL + 8) * 4;
     sc->tail = (int32_t *)m; m += (KL + 8) * 4;
     sc->lut = (int32_t(*)[8])m;
@@ -349,8 +375,8 @@ static void GA_CAT(ga_mutate, GA_S)(const ga_job *j, GA_T *restrict x, const flo
     float *restrict uh = sc->uh;
     if (j->pm > 0.0f) {
         const int32_t(*lut)[8] = (const int32_t(*)[8])sc->lut;
-        const int64_t h = ga_hits(u, KL, j->pm, hits, lut);
-        ga_normals(u, hits, uh, h, sc->tail, sc->q, j->mut_scale, j->v_lo, j->v_hi, j->sqrt2, lut);
+        const int64_t h = ga_hits(u, KL, j->pm, hits, uh, lut);
+        ga_normals(uh, h, sc->vb, sc->tail, sc->q, j->mut_scale, j->v_lo, j->v_hi, j->sqrt2, lut);
         const double inv_l = 1.0 / (double)L;
         if (j->sigma_same) { /* one sigma for every gene: no gene index needed */
             const GA_T s0 = sig[0];
@@ -417,6 +443,9 @@ static void GA_CAT(ga_population, GA_S)(const ga_job *j, int64_t g, ga_scratch *
     const int64_t N = j->N, L = j->L, e = j->elite, K = N - e, P = (K + 1) / 2, k = j->tsize;
     const GA_T *genes = (const GA_T *)j->genes + g * N * L;
     GA_T *out = (GA_T *)j->out + g * N * L;
+    /* streaming: build the children in cache-resident scratch, then write them (and the elites)
+       with non-temporal stores, so the output's cache lines are never read for ownership */
+    GA_T *kids = j->stream ? (GA_T *)sc->child - e * L : out; /* kids + e L: child 0 */
     const double *fit = j->fitness + g * N;
     const int keyed = j->u_sel == NULL;
     int64_t *order = sc->order, *win = sc->win;
@@ -455,8 +484,8 @@ static void GA_CAT(ga_population, GA_S)(const ga_job *j, int64_t g, ga_scratch *
     else memcpy(ud, j->u_do + g * P, (size_t)P * sizeof(float));
     for (int64_t p = 0; p < P; ++p) {
         const GA_T *a = genes + win[p] * L, *b = genes + win[P + p] * L;
-        GA_T *c1 = out + (e + p) * L;
-        GA_T *c2 = P + p < K ? out + (e + P + p) * L : NULL;
+        GA_T *c1 = kids + (e + p) * L;
+        GA_T *c2 = P + p < K ? kids + (e + P + p) * L : NULL;
         const int cross = ud[p] < j->pc;
         if (j->arith) {
             const float lam = cross ? (keyed ? ga_u1(key[2], p) : j->u_x[g * P + p]) : 1.0f;
@@ -487,10 +516,14 @@ static void GA_CAT(ga_population, GA_S)(const ga_job *j, int64_t g, ga_scratch *
     }
     const float *um = keyed ? sc->um : j->u_mut + g * K * L;
     if (keyed) ga_fill(sc->um, key[3], 0, K * L);
-    GA_CAT(ga_mutate, GA_S)(j, out + e * L, um, sc);
+    GA_CAT(ga_mutate, GA_S)(j, kids + e * L, um, sc);
+    if (j->stream) ga_stream(out + e * L, kids + e * L, K * L * (int64_t)sizeof(GA_T));
 
     /* 5. elites */
-    for (int64_t r = 0; r < e; ++r) memcpy(out + r * L, genes + order[r] * L, (size_t)L * sizeof(GA_T));
+    for (int64_t r = 0; r < e; ++r) {
+        if (j->stream) ga_stream(out + r * L, genes + order[r] * L, L * (int64_t)sizeof(GA_T));
+        else memcpy(out + r * L, genes + order[r] * L, (size_t)L * sizeof(GA_T));
+    }
 }
 
 /* the first non-finite gene of population g (flat index into genes), or -1 */
@@ -524,6 +557,9 @@ int GA_CAT(ga_offspring, GA_S)(const ga_job *j) {
         if (j->check_finite && *j->bad < 0) *j->bad = GA_CAT(ga_first_bad, GA_S)(j, g);
         GA_CAT(ga_population, GA_S)(j, g, &sc);
     }
+#if defined(__SSE2__)
+    if (j->stream) _mm_sfence(); /* the non-temporal stores are visible before we return */
+#endif
     ga_scratch_free(&sc);
     return 0;
 }

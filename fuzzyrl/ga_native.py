@@ -67,6 +67,7 @@ _NATIVE: dict = {"lib": None, "error": None, "tried": False}
 _LOCK = threading.Lock()
 _POOL: ThreadPoolExecutor | None = None
 _MIN_GENES_PER_THREAD = 200_000  # below this a thread hand-off costs more than it saves
+_STREAM_BYTES = 8 << 20  # outputs above this bypass the cache (non-temporal stores)
 _EPS_V = 1e-6  # as fuzzyrl.ga._EPS_V: mutation clips 2 u / pm - 1 to +-(1 - 1e-6)
 _ONE_ROW = "rng.uniform must give one row per population"
 
@@ -104,6 +105,7 @@ class _Job(ctypes.Structure):
         ("v_lo", ctypes.c_float),
         ("v_hi", ctypes.c_float),
         ("sqrt2", ctypes.c_float),
+        ("stream", ctypes.c_int64),
         ("check_finite", ctypes.c_int64),
         ("bad", ctypes.c_void_p),  # int64 out: the first non-finite gene, or -1
         ("g0", ctypes.c_int64),
@@ -353,7 +355,8 @@ def ga_offspring_native(
     nthreads = max(1, min(torch.get_num_threads(), G, G * N * L // _MIN_GENES_PER_THREAD))
     bounds = [(G * t // nthreads, G * (t + 1) // nthreads) for t in range(nthreads)]
     bad = torch.full((nthreads,), -1, dtype=torch.int64)
-    jobs = [_Job(**base, check_finite=int(check_finite), bad=bad.data_ptr() + 8 * t, g0=g0, g1=g1)
+    stream = int(x.numel() * x.element_size() > _STREAM_BYTES)
+    jobs = [_Job(**base, stream=stream, check_finite=int(check_finite), bad=bad.data_ptr() + 8 * t, g0=g0, g1=g1)
             for t, (g0, g1) in enumerate(bounds)]  # fmt: skip
     if nthreads == 1:
         codes = [fn(ctypes.byref(jobs[0]))]

@@ -156,6 +156,23 @@ def test_threads_give_the_same_result():
 
 
 @needs_native
+def test_streamed_output_and_out_buffer(monkeypatch):
+    """Non-temporal output stores (big outputs) and a caller's out= buffer change nothing."""
+    genes, fit = problem(5, 21, 9, torch.float64, seed=8, specials=True)
+    cfg = ga.RealGAConfig(pc=0.5, pm=0.3, elite=2)
+    rng = lambda: KeyedRNG(1, torch.arange(5))  # noqa: E731
+    plain = gn.ga_offspring_native(genes, fit, rng(), cfg, low=-2.0, high=2.0)
+    monkeypatch.setattr(gn, "_STREAM_BYTES", 0)
+    buf = torch.full_like(genes, 7.0)
+    out = gn.ga_offspring_native(genes, fit, rng(), cfg, low=-2.0, high=2.0, out=buf)
+    assert out is buf and torch.equal(out, plain)
+    for bad in (genes, torch.empty(5, 21, 8, dtype=torch.float64), torch.empty_like(genes, dtype=torch.float32),
+                torch.empty(5, 9, 21, dtype=torch.float64).transpose(1, 2)):  # fmt: skip
+        assert gn.ga_offspring_native(genes, fit, rng(), cfg, out=bad) is NotImplemented  # aliasing, shape,
+        # dtype, layout
+
+
+@needs_native
 def test_in_kernel_hash_is_hash_uniform():
     lib = gn._NATIVE["lib"]
     for seed, member, counter in [(0, 0, 0), (7, 123, 99), (-5, 2**40, 3), (2**62, -1, 2**50)]:
