@@ -288,12 +288,12 @@ class FuzzyController(nn.Module):
                 f"input must be [*batch_shape={tuple(P)}, ..., I={self.num_inputs}], got {tuple(x.shape)}"
             )
         b_shape = x.shape[len(P) : -1]
-        x, finite = inference.finite_samples(x.reshape(*P, -1, self.num_inputs))  # [*P, N, I], [*P, N]
+        x, finite = inference.finite_samples(x.reshape(*P, -1, self.num_inputs))  # [*P, N, I], [*P, N, 1]
         mu = self.input_sets(x)  # [*P, N, I, M]
         w = inference.firing_strength(
             mu, self.antecedents, None if self._unit_weights else self.rule_weights, self.tnorm
         )
-        w = w * finite.unsqueeze(-1).to(w.dtype)  # a non-finite sample fires nothing
+        w = torch.where(finite, w, 0.0)  # a non-finite sample fires nothing
         p = len(P)
         if self.defuzz == "weighted_average":
             out, fired = inference.weighted_average(w, self.rule_outputs(), self.default)
@@ -338,7 +338,7 @@ class FuzzyController(nn.Module):
         mu = self.input_sets(x)  # [*P, N, I, M]
         out, _ = inference.grid_weighted_average(mu, self._grid_sizes, self.rule_outputs(), self.default,
                                                  population=len(P) > 0)
-        out = torch.where(finite.unsqueeze(-1), out, self.default)  # as infer(): default, no gradient
+        out = torch.where(finite, out, self.default)  # as infer(): default, no gradient
         return out.reshape(*P, *b_shape, self.num_outputs)
 
     def extra_repr(self) -> str:

@@ -656,7 +656,7 @@ class FuzzyEngine(nn.Module):
                 y = self._integral(o, d, params, height)
             else:
                 y = self._weighted(o, d, env, params, height)
-            y = torch.where(finite, y, math.nan)
+            y = torch.where(finite[..., 0], y, math.nan)
             if out.lock_previous:
                 y = lock_previous(y[..., None], previous[:, o : o + 1])[..., 0]
             if not math.isnan(out.default):

@@ -139,7 +139,7 @@ class HierarchicalController(nn.Module):
         d = x[..., self.context_groups].amin(-1)  # [*P, *B, G]
         mu = self.context_sets(d)
         w = inference.firing_strength(mu, self.context_antecedents, self.context_weights, self.context_tnorm)
-        return inference.term_heights(w, self.context_table)[..., 0, :] * finite.unsqueeze(-1).to(w.dtype)
+        return torch.where(finite, inference.term_heights(w, self.context_table)[..., 0, :], 0.0)
 
     def infer(self, x: Tensor) -> HierarchicalOutput:
         """Run every behaviour, weight by context and fuse. ``x: [*P, *B, I]`` sensor vector."""

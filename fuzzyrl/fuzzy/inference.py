@@ -59,16 +59,21 @@ TNORMS = ("min", "product")
 
 
 def finite_samples(x: Tensor) -> tuple[Tensor, Tensor]:
-    """``x: [..., I]`` -> (``x`` with non-finite samples zeroed, ``finite [...]`` bool).
+    """``x: [..., I]`` -> (``x`` with non-finite entries replaced by 0, ``finite [..., 1]`` bool).
 
-    Non-finite entries are evaluated at 0 (so nothing non-finite reaches the membership maths or
-    its backward pass) and the caller masks the whole sample out. No host sync. ``0 * x`` is 0
-    for a finite entry and NaN for NaN or +-inf, so one matrix-vector product with ones flags a
-    sample: 4-8x faster on CPU than ``isfinite(x).all(-1)``, a reduction over a short last dim
-    (0.2 vs 0.8 ms at N = 1e5, I = 2; 0.4 vs 3.3 ms at I = 7).
+    The caller evaluates the sanitised ``x`` (so nothing non-finite reaches the membership maths
+    or its backward pass) and masks each sample whose ``finite`` is False with ``torch.where``
+    (zero gradient there). No host sync. Few ops for small batches (the batch-1 control call is
+    op-bound); for large ones, ``0 * x`` is 0 for a finite entry and NaN for NaN or +-inf, so one
+    matrix-vector product with ones flags a sample: 4-8x faster on CPU than
+    ``isfinite(x).all(-1)``, a reduction over a short last dim (0.2 vs 0.8 ms at N = 1e5, I = 2;
+    0.4 vs 3.3 ms at I = 7). The branch is on the shape, never on values.
     """
-    flat = x.detach().reshape(-1, x.shape[-1])
-    finite = torch.mv(flat * 0, flat.new_ones(flat.shape[-1])).eq(0).reshape(x.shape[:-1])
+    if x.numel() >= 8192:
+        flat = x.detach().reshape(-1, x.shape[-1])
+        finite = torch.mv(flat * 0, flat.new_ones(flat.shape[-1])).eq(0).reshape(*x.shape[:-1], 1)
+    else:
+        finite = torch.isfinite(x).all(-1, keepdim=True)
     return torch.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0), finite
 
 

@@ -193,3 +193,20 @@ def test_general_engine_nonfinite_row_gives_default_and_no_gradient():
     assert g_all and all(torch.isfinite(g).all() for g in g_all) and any(g.abs().sum() > 0 for g in g_all)
     for a, b in zip(g_all, g_x):
         torch.testing.assert_close(a, b, rtol=0, atol=0)
+
+
+def test_large_batch_flags_the_same_rows():
+    """finite_samples has a second path for large batches (a matrix-vector product): same rows."""
+    from fuzzyrl.fuzzy.inference import finite_samples
+
+    x = torch.rand(6000, 3)
+    x[[5, 17, 4000], [0, 2, 1]] = torch.tensor([NAN, INF, -INF])
+    x[99, 1] = 3e38  # finite and huge: 0 * x is 0, so the row stays
+    for inp in (x, x[:100]):
+        safe, finite = finite_samples(inp)
+        assert torch.equal(finite[..., 0], torch.isfinite(inp).all(-1)) and torch.isfinite(safe).all()
+    flc = two_rule(learn_mf=True)
+    out = flc(x[:, :2] * 10)
+    assert out[[5, 4000]].tolist() == [[0.0], [0.0]] and out[17] != 0 and torch.isfinite(out).all()
+    out.sum().backward()
+    assert torch.isfinite(flc.input_sets.raw.grad).all()
