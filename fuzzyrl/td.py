@@ -147,6 +147,9 @@ def _check_transition(q, s, a, r, s_next, done, alpha, gamma, k, mask, shape=Non
         _check_vec(name, x, shape, kind)
     if mask is not None:
         _check_vec("mask", mask, shape, "bool")
+    if r.numel() and not bool(torch.isfinite(r).all()):  # a NaN reward would spread through the table
+        bad = tuple(int(v) for v in torch.nonzero(~torch.isfinite(r))[0])
+        raise ValueError(f"r (reward) must be finite, got {float(r[bad])} at index {bad}")
     _check_index("s", s, S, "state")
     _check_index("s_next", s_next, S, "state")
     _check_index("a", a, A, "action")
