@@ -24,6 +24,8 @@ lets them have different numbers of points in one padded tensor.
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import Tensor
 
@@ -87,15 +89,20 @@ class ExactGP(GPHyperparameters):
         return self.train_x.reshape(p, n, -1), self.train_y.reshape(p, n, -1), m
 
     def predict(self, x: Tensor, *, include_noise: bool = True) -> tuple[Tensor, Tensor]:
-        """Posterior mean and variance at ``x [*P, M, D]``: ``(mean [*P, M, O], var [*P, M])``."""
+        """Posterior mean and variance at ``x [*P, M, D]``: ``(mean [*P, M, O], var [*P, M])``;
+        NaN (with zero gradient) for a query row holding a NaN or +-inf."""
         bs = tuple(self.batch_shape)
         if x.dim() != len(bs) + 2 or tuple(x.shape[:-2]) != bs or x.shape[-1] != self.input_dim:
             raise ValueError(f"x must have shape [*batch_shape={list(bs)}, M, "
                              f"input_dim={self.input_dim}], got {list(x.shape)}")
         xt, yt, m = self._flat_data()
         ls, s2 = self._flat()
-        mean, var = exact_gp_predict(xt, yt, x.reshape(xt.shape[0], x.shape[-2], -1), ls, s2,
-                                     mask=m, include_noise=include_noise)
+        q = x.reshape(xt.shape[0], x.shape[-2], -1)
+        # as SparseOnlineGP.predict: a non-finite query row gives NaN with zero gradient (no sync)
+        finite = torch.isfinite(q).all(-1)
+        q = torch.nan_to_num(q, nan=0.0, posinf=0.0, neginf=0.0)
+        mean, var = exact_gp_predict(xt, yt, q, ls, s2, mask=m, include_noise=include_noise)
+        mean, var = torch.where(finite.unsqueeze(-1), mean, math.nan), torch.where(finite, var, math.nan)
         return mean.reshape(*bs, *mean.shape[1:]), var.reshape(*bs, var.shape[-1])
 
     def forward(self, x: Tensor) -> Tensor:

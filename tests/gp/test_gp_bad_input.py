@@ -103,3 +103,25 @@ def test_exact_gp_rejects_bad_training_data():
     with pytest.raises(ValueError, match=r"mask must be a bool tensor of shape \[2, 5\]"):
         gp.set_train_data(torch.rand(2, 5, 2), torch.rand(2, 5, 1), torch.ones(2, 5))
     _assert_unchanged(gp, snap)
+
+
+@pytest.mark.parametrize("make", ["sogp", "exact"])
+def test_nonfinite_query_gives_nan_and_no_gradient(make):
+    """Issue 16: a NaN query must not poison the hyperparameters' gradients (no host sync)."""
+    torch.manual_seed(0)
+    x, y = torch.rand(6, 2), torch.rand(6, 1)
+    if make == "sogp":
+        gp = SparseOnlineGP(2, 1, capacity=8, dtype=torch.float64)
+        gp.insert_sequence(x.double(), y.double())
+    else:
+        gp = ExactGP(2, 1, dtype=torch.float64)
+        gp.set_train_data(x.double()[None].squeeze(0), y.double())
+    q = torch.tensor([[0.2, 0.3], [float("nan"), 0.1], [0.5, float("inf")], [0.9, 0.4]], dtype=torch.float64)
+    mean, var = gp.predict(q)
+    assert torch.isnan(mean[1:3]).all() and torch.isnan(var[1:3]).all()
+    ok_mean, ok_var = gp.predict(q[[0, 3]])
+    assert torch.equal(mean[[0, 3]], ok_mean) and torch.equal(var[[0, 3]], ok_var)
+    loss = mean[[0, 3]].sum() + var[[0, 3]].sum() + 0 * mean.nan_to_num().sum()
+    loss.backward()
+    grads = [p.grad for p in gp.parameters() if p.grad is not None]
+    assert grads and all(torch.isfinite(g).all() for g in grads)
