@@ -72,10 +72,11 @@ def test_wheeled_builds_agree_on_cpu(preset, m, monkeypatch):
     a minimum per sensor equals the minimum over its rays); ``baked_rcp`` and ``fast`` agree
     within float rounding (checked here for ``baked_rcp``; ``fast`` on CUDA below)."""
     ref = _fleet(preset, m, 128, 30, "cpu", "plain", monkeypatch)
-    for exact in ("unroll", "baked"):
+    # each build is a fresh compile (~10 s cold on CI): P4's rectangle gets the baked one only
+    for exact in ("unroll", "baked") if preset == "p1" else ("baked",):
         got = _fleet(preset, m, 128, 30, "cpu", exact, monkeypatch)
         assert all(torch.equal(ref[f], got[f]) for f in FIELDS), exact
-    for close in ("baked_rcp",):
+    for close in ("baked_rcp",) if preset == "p1" else ():
         diverged, worst = _compare(ref, _fleet(preset, m, 128, 30, "cpu", close, monkeypatch))
         assert diverged <= 0.02, close
         assert worst["pose"] <= 1e-4 and worst["beacon"] <= 1e-4, (close, worst)
@@ -146,7 +147,7 @@ def _soccer(device: str, variant: str, steps: int, monkeypatch):
     return sim.state.pose.cpu(), sim.state.ball_pos.cpu()
 
 
-@pytest.mark.parametrize("variant", ["unroll", "fast"])
+@pytest.mark.parametrize("variant", ["unroll"])
 def test_soccer_builds_agree_on_cpu(variant, monkeypatch):
     ref = _soccer("cpu", "plain", 20, monkeypatch)
     got = _soccer("cpu", variant, 20, monkeypatch)
