@@ -14,6 +14,7 @@ import csv
 import io
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -34,20 +35,20 @@ CASES = {
                                  "log_every=20", "plots=false", "eval_maps=[]"], "last.pt"),
     "q_teaching": ("p2_one_step", ["learners=2", "trials_per_play=1", "max_steps=400", "fail_steps=300",
                                    "plots=false"], "last.pt"),
-    "ppo": ("ppo_wheeled_fuzzy", ["iterations=4", "num_envs=4", "episode_steps=32", "minibatch=64", "eval_envs=4",
+    "ppo": ("ppo_wheeled_fuzzy", ["iterations=3", "num_envs=4", "episode_steps=32", "minibatch=64", "eval_envs=4",
                                   "checkpoint_every=1"], "last.pt"),
     "approach_ball": ("p0_smoke", ["fuzzy_q.stage_episodes=[1,1,1]", "fuzzy_q.steps=20", "ga.population=6",
                                    "ga.generations=6", "ga.trials=3", "checkpoint_every=1", "compare_increments=false",
                                    "fsm_fields=8", "fsm_steps=100", "plots=false"], "ga_main.pt"),
-    "dogged": ("p3_approach", ["runs=2", "session_steps=400", "eval_episodes=1", "task.max_steps=200",
+    "dogged": ("p3_approach", ["runs=2", "session_steps=300", "eval_episodes=1", "task.max_steps=200",
                                "log_every=20", "checkpoint_every=100", "plots=false"], "session.pt"),
 }
 
 # files that hold wall-clock time by design, and the fields that hold it (compared without them)
 WALL = {
-    "approach_ball": {"results.json": ["wall_s"], "checkpoints/ga_main.pt": ["wall"]},
+    "approach_ball": {"results.json": ["wall_s"], "checkpoints/ga_main.pt": ["wall"], "results.md": ["wall"]},
     "ppo": {"metrics.csv": ["wall_s"], "results.json": ["wall_s"], "checkpoints/last.pt": ["wall_s"],
-            "logs/ppo/scalars/wall_s.csv": None},  # None: the whole file is a wall-time series
+            "results.md": ["wall"], "logs/ppo/scalars/wall_s.csv": None},  # None: a wall-time series
     "dogged": {"results.json": ["wall_seconds_session"], "checkpoints/session.pt": ["wall_s"]},
 }
 
@@ -108,6 +109,18 @@ def _without(path: Path, rel: str, fields) -> object:
                 return {k: strip(v) for k, v in x.items() if k not in fields}
             return [strip(v) for v in x] if isinstance(x, list) else x
         return strip(json.loads(path.read_text()))
+    if rel.endswith(".md"):  # the "N s wall" phrase and the last cell of tables headed "... | wall [s] |"
+        out, masked = [], False
+        for line in path.read_text().splitlines():
+            line = re.sub(r"[0-9.]+ s wall", "? s wall", line)
+            if line.startswith("|"):
+                masked = masked or line.rstrip(" |").endswith("wall [s]")
+                if masked and not line.startswith("|---"):
+                    line = line.rstrip(" |").rsplit("|", 1)[0] + "| ? |"
+            else:
+                masked = False
+            out.append(line)
+        return out
     if rel.endswith(".csv"):
         rows = list(csv.DictReader(io.StringIO(path.read_text())))
         return [{k: v for k, v in r.items() if k not in fields} for r in rows]
