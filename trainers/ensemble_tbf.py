@@ -141,7 +141,6 @@ def run_bytes(config: Config) -> float:
 def validate(config: Config) -> None:
     """Everything the run will need, checked before it starts: the maps load, and the runs and
     the recorded paths fit :data:`fuzzyrl.config.MEMORY_BUDGET_BYTES`."""
-    steps = config.max_minutes * 60 / 0.3  # the Pioneer preset's control period
     K = min(config.trajectory_runs, config.runs)
     check_memory("runs", config.runs, run_bytes(config), what="runs")
     check_memory("max_minutes", config.max_minutes, 60 / 0.3 * K * 13, fixed_bytes=config.runs * run_bytes(config),
