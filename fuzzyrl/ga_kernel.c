@@ -21,10 +21,18 @@
  *      (float), d = gamma (b - a), c1 = a + d, c2 = b - d; or arithmetic, lam = do ? u : 1,
  *      c1 = lam a + (1 - lam) b, c2 = (1 - lam) a + lam b; children 0..P-1 are the c1, P..K-1
  *      the c2 (the last dropped when K = N - e is odd);
- *   4. mutation: gene hits iff u < pm; z = sqrt2 * erfinv(clamp(u (2 / pm) - 1, +-(1 - 1e-6)))
- *      in float (torch's calc_erfinv, ATen/native/Math.h, with libm's erff/expf/logf/sqrtf),
- *      x = x + sigma[l] z; then clamp to [low, high] (NaN propagates);
+ *   4. mutation: gene hits iff u < pm; v = clamp(u (2 / pm) - 1, +-(1 - 1e-6)) in float,
+ *      z = sqrt2 * erfinv(v) with erfinv(v) correctly rounded to float (Wichura's AS 241 in
+ *      double; torch's CPU erfinv is MKL's, 1 ulp off that for ~0.03% of values, so only these
+ *      z can differ from the torch path's), x = x + sigma[l] z (in float for double genes with
+ *      one 0-dim sigma, as torch's type promotion does); then clamp to [low, high] (torch's
+ *      vector clamp: NaN propagates);
  *   5. elitism: out rows 0..e-1 = genes[order[0..e-1]], rows e..N-1 = the children.
+ *
+ * With check_finite, the first NaN/inf gene of g0 .. g1-1 is reported in *bad (ga_offspring's
+ * check, fused). With stream (outputs larger than the cache), the children are built in scratch
+ * and written with non-temporal stores. Population g + 1's genes are prefetched into L2 while g
+ * is computed.
  *
  * Uniforms: either read from u_sel [G, 2P, k], u_do [G, P], u_x [G, P, L] (BLX) or [G, P]
  * (arithmetic) and u_mut [G, K, L] (float32, as a UniformSource gave them), or, when u_sel is
@@ -35,7 +43,9 @@
  * exactly.
  *
  * Populations g0 .. g1-1 are processed, so callers may split G over threads. Returns 0, or 1
- * when scratch memory could not be allocated.
+ * when scratch memory could not be allocated. Vectorised for AVX2 where the compiler targets it
+ * (-march=native; GCC vectorises the 64-bit hash, the erfinv and the element-wise passes, and
+ * the hit compaction uses intrinsics), plain C elsewhere.
  */
 #ifndef GA_T /* ========================================== first pass: headers, shared code */
 
@@ -378,7 +388,7 @@ static void GA_CAT(ga_mutate, GA_S)(const ga_job *j, GA_T *restrict x, const flo
         const int64_t h = ga_hits(u, KL, j->pm, hits, uh, lut);
         ga_normals(uh, h, sc->vb, sc->tail, sc->q, j->mut_scale, j->v_lo, j->v_hi, j->sqrt2, lut);
         const double inv_l = 1.0 / (double)L;
-        if (j->sigma_same) { /* one sigma for every gene: no gene index needed */
+        if (j->sigma_same && h > 0) { /* one sigma for every gene: no gene index needed */
             const GA_T s0 = sig[0];
             if (j->sigma_f32)
                 for (int64_t t = 0; t < h; ++t) x[hits[t]] = x[hits[t]] + (GA_T)((float)s0 * uh[t]);
@@ -482,7 +492,15 @@ static void GA_CAT(ga_population, GA_S)(const ga_job *j, int64_t g, ga_scratch *
     float *ud = sc->u, *ux = sc->u + P;
     if (keyed) ga_fill(ud, key[1], 0, P);
     else memcpy(ud, j->u_do + g * P, (size_t)P * sizeof(float));
+    /* the next population's genes into L2 while this one computes, a slice per pair */
+    const char *next = g + 1 < j->g1 ? (const char *)(genes + N * L) : NULL;
+    const int64_t bytes = N * L * (int64_t)sizeof(GA_T), slice = (bytes / P + 63) & ~(int64_t)63;
     for (int64_t p = 0; p < P; ++p) {
+#if defined(__SSE__)
+        if (next)
+            for (int64_t o = p * slice; o < (p + 1) * slice && o < bytes; o += 64)
+                _mm_prefetch(next + o, _MM_HINT_T1);
+#endif
         const GA_T *a = genes + win[p] * L, *b = genes + win[P + p] * L;
         GA_T *c1 = kids + (e + p) * L;
         GA_T *c2 = P + p < K ? kids + (e + P + p) * L : NULL;
@@ -546,14 +564,7 @@ int GA_CAT(ga_offspring, GA_S)(const ga_job *j) {
     ga_scratch sc;
     if (ga_scratch_alloc(&sc, j)) return 1;
     *j->bad = -1;
-    const int64_t bytes = j->N * j->L * (int64_t)sizeof(GA_T);
     for (int64_t g = j->g0; g < j->g1; ++g) {
-#if defined(__SSE__)
-        if (g + 1 < j->g1) { /* the next population's genes into L2 while this one computes */
-            const char *nx = (const char *)j->genes + (g + 1) * bytes;
-            for (int64_t o = 0; o < bytes; o += 64) _mm_prefetch(nx + o, _MM_HINT_T1);
-        }
-#endif
         if (j->check_finite && *j->bad < 0) *j->bad = GA_CAT(ga_first_bad, GA_S)(j, g);
         GA_CAT(ga_population, GA_S)(j, g, &sc);
     }

@@ -21,20 +21,27 @@ Random numbers, per source:
 
 Exactness against the torch path: selection, crossover decisions and factors, elites, bounds and
 the mutation decisions are bit-identical. The mutation normal ``z = sqrt(2) erfinv(v)`` is
-correctly rounded to float (Giles' double-precision erfinv), while torch's CPU ``erfinv``
+correctly rounded to float (Wichura's AS 241 in double), while torch's CPU ``erfinv``
 (MKL's VML) is 1 ulp off the correctly rounded float for ~0.03% of values (0 ulp elsewhere),
-so a mutated gene can differ by at most ``sigma * 2^-21`` plus one rounding of the gene
-(``|z| <= 4.89``); tests/test_ga_native.py checks this and that almost every gene is
+so a mutated gene can differ by at most ``sigma * 2^-20`` plus one rounding of the gene
+(``|z| <= 4.89``, 2 ulp); tests/test_ga_native.py checks this and that almost every gene is
 bit-equal. Compiled with ``-ffp-contract=off``: every other operation rounds as torch's does.
+NaN/inf genes are refused with ``ga_offspring``'s error, checked inside the kernel (torch's
+``isfinite(genes).all()`` alone costs about what the whole kernel does at G = 1024).
+
+Cost (benchmarks/ga_operators.py, sphere(100), N = 50, one thread): about 15 us per population
+and generation, of which the bit-exact 64-bit keyed hash (5 500 numbers; AVX2 has no 64-bit
+multiply) is ~30%, the normals ~20% and reading / writing the genes most of the rest.
 
 Build: on first use with the system C compiler (``$CC``, else ``cc``, ``gcc`` or ``clang``;
-``-O3 -ffp-contract=off -fno-trapping-math``, plus ``-march=native`` where the compiler takes
-it) into the cache of :mod:`fuzzyrl.art.native` (``$FUZZYRL_CACHE_DIR``), the file name keyed
-on source, compiler, flags and machine. ``-fno-trapping-math`` lets GCC vectorise the erfinv's
-branch-free selects (no floating-point traps are enabled, so results are unchanged). Set
-``FUZZYRL_GA_NATIVE=0`` to disable it; :func:`native_available` says whether it loaded, and
-:func:`native_error` why not. Populations are split over ``torch.get_num_threads()`` threads
-once a call has enough work.
+``-O3 -ffp-contract=off -fno-trapping-math -fno-math-errno``, plus ``-march=native`` where the
+compiler takes it) into the cache of :mod:`fuzzyrl.art.native` (``$FUZZYRL_CACHE_DIR``), the
+file name keyed on source, compiler, flags and machine. The two ``-fno-*`` flags let GCC
+vectorise the erfinv's selects and square roots (no floating-point traps are enabled and errno
+is not read, so results are unchanged). Set ``FUZZYRL_GA_NATIVE=0`` to disable it;
+:func:`native_available` says whether it loaded, and :func:`native_error` why not. Populations
+are split over ``torch.get_num_threads()`` threads once a call has enough work (the result does
+not depend on the thread count).
 """
 
 from __future__ import annotations
@@ -194,6 +201,8 @@ def _why_not(genes, fitness, rng, config, low, high) -> str | None:
     if genes.requires_grad:
         return "genes: requires grad (the kernel has no backward)"
     G, N, L = genes.shape
+    if L == 0:
+        return "genes: L = 0 (nothing for the kernel to do)"
     if not isinstance(fitness, Tensor) or tuple(fitness.shape) != (G, N) or fitness.device.type != "cpu":
         return f"fitness: must be a CPU tensor of shape [G, N] = [{G}, {N}]"
     if not fitness.is_floating_point():
@@ -202,8 +211,10 @@ def _why_not(genes, fitness, rng, config, low, high) -> str | None:
         return f"selection: {config.selection!r} (native: 'tournament' only)"
     if config.crossover not in ("blx", "arithmetic"):
         return f"crossover: {config.crossover!r} (native: 'blx' or 'arithmetic')"
-    if int(config.tournament_size) < 1 or not 0 <= int(config.elite) < N:
-        return "tournament_size or elite out of range"
+    if int(config.tournament_size) < 1:
+        return f"tournament_size: must be >= 1, got {config.tournament_size}"
+    if not 0 <= int(config.elite) < N:
+        return f"elite: must be in [0, N) = [0, {N}), got {int(config.elite)}"
     for bound in (low, high):
         if bound is not None and (not _bound_shape_ok(bound, L) or torch.as_tensor(bound).device.type != "cpu"):
             return "low/high: must be CPU scalars or [L]"

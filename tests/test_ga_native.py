@@ -132,6 +132,17 @@ def test_generator_source_parity(dtype):
 
 
 @needs_native
+@pytest.mark.parametrize("G, N, L", [(0, 5, 3), (1, 1, 3), (3, 2, 1)])
+def test_degenerate_shapes(G, N, L):
+    genes, fit = torch.randn(G, N, L), torch.zeros(G, N)
+    cfg = ga.RealGAConfig(elite=0, pm=0.0)
+    ref, out, _, _ = both(genes, fit, cfg, lambda: KeyedRNG(0, torch.arange(G)))
+    assert torch.equal(ref, out)
+    assert gn.ga_offspring_native(torch.zeros(2, 5, 0), torch.zeros(2, 5), KeyedRNG(0, torch.arange(2)),
+                                  cfg) is NotImplemented  # L = 0: left to torch  # fmt: skip
+
+
+@needs_native
 def test_population_alone_or_among_others():
     """Batch invariance survives the kernel: population 3 evolves the same alone or among 6."""
     genes, fit = problem(6, 30, 8, torch.float32, seed=2)
