@@ -154,3 +154,22 @@ def test_killed_and_resumed_equals_uninterrupted(trainer, tmp_path):
             assert _without(fa[rel], rel, wall[rel]) == _without(fb[rel], rel, wall[rel]), rel
         else:
             assert fa[rel].read_bytes() == fb[rel].read_bytes(), f"{trainer}: {rel} differs after the resume"
+
+
+@pytest.mark.parametrize("trainer, config", [
+    ("online_fcs", "maps: [p1_complex]\nseeds: 1\nsteps: 120\nlog_every: 40\ncheckpoint_every: 1000\nplots: false\n"
+                   "export: false\n"),
+    ("ensemble_tbf", "runs: 1\nmax_minutes: 0.5\nlog_every: 20\ncheckpoint_every: 1000\nplots: false\n"),
+], ids=["online_fcs", "ensemble_tbf"])
+def test_a_kill_before_the_first_checkpoint_restarts_metrics_clean(trainer, config, tmp_path, capsys):
+    from fuzzyrl.cli import main
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.yaml").write_text(config)
+    (run / "trainer.txt").write_text(trainer + "\n")
+    (run / "metrics.csv").write_text("step,stale\n40,1\n80,1\n")  # rows of the killed attempt
+    assert main(["train", "--resume", str(run)]) == 0
+    rows = list(csv.DictReader(open(run / "metrics.csv")))
+    assert "stale" not in rows[0] and [int(r["step"]) for r in rows] == sorted({int(r["step"]) for r in rows})
+    assert int(rows[0]["step"]) == 20 if trainer == "ensemble_tbf" else int(rows[0]["step"]) == 40
