@@ -86,8 +86,9 @@ def _range(s: _Section) -> tuple[float, float]:
     if len(parts) != 2:
         raise FllError("'range' takes two numbers", entry.line, "range", entry.text)
     lo, hi = (_float(p, entry, "range") for p in parts)
-    if not lo < hi:  # also False for NaN; infinite ends are fuzzylite's unbounded ranges
-        raise FllError(f"range must have min < max (no nan), got {entry.value}", entry.line, "range", entry.text)
+    if not lo <= hi:  # also False for NaN; infinite ends are fuzzylite's unbounded ranges, and
+        # fuzzylite's own examples give TSK outputs an empty range (juggler.fll: 0 0)
+        raise FllError(f"range must have min <= max (no nan), got {entry.value}", entry.line, "range", entry.text)
     return lo, hi
 
 

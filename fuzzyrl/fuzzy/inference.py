@@ -67,9 +67,11 @@ def finite_samples(x: Tensor) -> tuple[Tensor, Tensor]:
     op-bound); for large ones, ``0 * x`` is 0 for a finite entry and NaN for NaN or +-inf, so one
     matrix-vector product with ones flags a sample: 4-8x faster on CPU than
     ``isfinite(x).all(-1)``, a reduction over a short last dim (0.2 vs 0.8 ms at N = 1e5, I = 2;
-    0.4 vs 3.3 ms at I = 7). The branch is on the shape, never on values.
+    0.4 vs 3.3 ms at I = 7). The branch is on the shape, never on values, and is not taken while
+    tracing (``torch.export`` with a dynamic batch would otherwise guard on the size).
     """
-    if x.numel() >= 8192:
+    tracing = torch.compiler.is_compiling() or torch.compiler.is_exporting()
+    if not tracing and x.numel() >= 8192:
         flat = x.detach().reshape(-1, x.shape[-1])
         finite = torch.mv(flat * 0, flat.new_ones(flat.shape[-1])).eq(0).reshape(*x.shape[:-1], 1)
     else:
