@@ -279,3 +279,19 @@ def test_give_up_after_ends_a_hopeless_situation_where_it_crashed():
     assert lrn.phase.tolist() == [2, 1]  # learner 1 backs off from the crash: a new situation
     assert lrn.gave_up.tolist() == [0, 1] and lrn.situations.tolist() == [1, 2]
     assert torch.equal(lrn.consequents()[1], base[1])  # its rule base as the situation found it
+
+
+def test_a_wedged_robot_stops_backing_after_max_backing_steps():
+    from fuzzyrl.algorithms.online_fcs import FCSParams, OnlineFCS, p1_hflc
+
+    lrn = OnlineFCS(p1_hflc(batch_shape=(2,)), FCSParams(max_backing_steps=20), robot_width=0.25, robot_length=0.25)
+    lrn.phase[:] = 0
+    lrn.react(_obs(2, front=0.1, bumper=True))  # a crash: both back off
+    assert lrn.phase.tolist() == [1, 1]
+    stages = []
+    for _ in range(45):  # the robot cannot move: odometry stays 0, the front stays blocked
+        lrn.record(torch.zeros(2, 2))
+        lrn.react(_obs(2, front=0.1))
+        stages.append(int(lrn.back_stage[0]) if int(lrn.phase[0]) == 1 else 2)
+    # FB after 20 steps of backing; SB at once (2 x an FB of 0 m), then the first trial
+    assert stages[:19] == [0] * 19 and stages[19:] == [2] * 26 and lrn.phase.tolist() == [2, 2]

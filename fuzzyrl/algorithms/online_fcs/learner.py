@@ -126,6 +126,10 @@ class FCSParams:
     """reverse speed [m/s] once the STM's recorded actions are used up"""
     max_backing: float = 2.0
     """FB and SB each stop after this many metres of backing [m]"""
+    max_backing_steps: int = 1500
+    """FB and SB each stop after this many control steps of backing (0: no limit): a robot wedged
+    so that it cannot move back never reaches ``max_backing`` (one corridor learner of issue #15's
+    runs backed for 100 000 steps); 1500 steps is 2 m at the slowest speed set with room to spare"""
 
     def __post_init__(self):
         for key in ("side_l1", "side_l2"):
@@ -148,6 +152,7 @@ class FCSParams:
         check_range("fcs.min_backing", self.min_backing, 0.0, 10.0)
         check_range("fcs.back_speed", self.back_speed, 0.0, 10.0, low_open=True)
         check_range("fcs.max_backing", self.max_backing, 0.0, 100.0, low_open=True)
+        check_range("fcs.max_backing_steps", self.max_backing_steps, 0)
 
 
 PER_LEARNER = ("pc", "pm", "adaptive", "length_factor", "use_ltm", "side_l1", "side_l2", "ltm_slots", "ltm_store_changed",
@@ -250,6 +255,7 @@ class OnlineFCS:
         self.back_stage = z(P, **L)  # 0: to FB, 1: to SB
         self.back_start = z(P)
         self.fb_dist = z(P)
+        self.fb_step = z(P, **L)  # back_ptr when FB was reached
         # situation
         self.fb_sensors = z(P, 8)
         self.sb_sensors = z(P, 8)
@@ -405,6 +411,9 @@ class OnlineFCS:
         s = obs.sensors
         backing = self.phase == BACK
         too_far = obs.odometry - self.back_start >= self.p.max_backing
+        limit = self.p.max_backing_steps
+        if limit:  # a stage that long ends wherever the robot is (wedged: no odometry)
+            too_far |= (self.back_stage == 0) & (self.back_ptr >= limit)
         far = obs.odometry - self.back_start >= self.p.min_backing
         # backing into something (beyond the first min_backing metres, where the robot may still
         # be touching what it hit): stop here
@@ -416,8 +425,11 @@ class OnlineFCS:
             self.fb_dist = torch.where(at_fb, obs.odometry - self.back_start, self.fb_dist)
             self.back_stage = torch.where(at_fb, 1, self.back_stage)
             self.back_start = torch.where(at_fb, obs.odometry, self.back_start)
+            self.fb_step = torch.where(at_fb, self.back_ptr, self.fb_step)
         backed = obs.odometry - self.back_start
         stuck = obs.bumper & (backed > 0.02)
+        if limit:
+            stuck |= self.back_ptr - self.fb_step >= limit
         at_sb = backing & (self.back_stage == 1) & ((backed >= 2 * self.fb_dist) | (backed >= self.p.max_backing) | stuck)
         if bool(at_sb.any()):
             self.sb_sensors = torch.where(at_sb.unsqueeze(-1), s, self.sb_sensors)
