@@ -298,9 +298,9 @@ def _use_native(q: Tensor, s: Tensor, native: bool | None) -> bool:
         if not fits:
             raise ValueError(f"native=True needs float32/float64 CPU tables, got {q.dtype} on {q.device}")
         if not _NATIVE_OK[0]:
-            from .td_native import _NATIVE
+            from .td_native import KERNEL
 
-            raise RuntimeError(f"native=True but the fused Q(lambda) kernel is unavailable: {_NATIVE['error']}")
+            raise RuntimeError(f"native=True but the fused Q(lambda) kernel is unavailable: {KERNEL.error}")
     return fits and _NATIVE_OK[0]
 
 

@@ -575,7 +575,7 @@ def test_native_is_the_cpu_default_and_nan_propagates():
 def test_native_disabled_falls_back_and_bad_requests():
     code = (
         "import torch; from fuzzyrl.td import q_lambda_update; import fuzzyrl.td_native as n\n"
-        "assert not n.native_available(), n._NATIVE\n"
+        "assert not n.native_available(), n.KERNEL.error\n"
         "q = torch.zeros(2, 3, 2); o = torch.tensor([0, 1])\n"
         "q1, _ = q_lambda_update(q, q.clone(), o, o, torch.ones(2), o, o > 5, 0.5, 0.9, 0.8)\n"
         "assert float(q1.sum()) == 1.0\n"

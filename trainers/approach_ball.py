@@ -124,6 +124,7 @@ class Config:
     threads: int = 1
     """torch threads"""
     device: str = "cpu"
+    """torch device of the learners and the simulator ('cpu', 'cuda', 'cuda:1')"""
 
     def __post_init__(self):
         check_choice("mapping", self.mapping, MAPPINGS)

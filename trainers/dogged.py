@@ -89,6 +89,7 @@ class Config:
     threads: int = 1
     """torch threads"""
     device: str = "cpu"
+    """torch device of the learners and the simulator ('cpu', 'cuda', 'cuda:1')"""
 
     def __post_init__(self):
         check_range("runs", self.runs, 1, 100000)

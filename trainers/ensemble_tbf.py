@@ -103,6 +103,7 @@ class Config:
     threads: int = 1
     """torch threads (the ART kernel splits networks over them)"""
     device: str = "cpu"
+    """torch device of the learners and the simulator ('cpu', 'cuda', 'cuda:1')"""
 
     def __post_init__(self):
         check_range("runs", self.runs, 1)

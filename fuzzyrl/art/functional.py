@@ -61,7 +61,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
-from .native import _NATIVE, _learn_native_, native_available
+from .native import KERNEL, _learn_native_, native_available
 
 __all__ = [
     "VARIANTS",
@@ -354,7 +354,7 @@ def fuzzy_art_learn_(
     )
     if use_native and not native_available(warn=backend == "auto"):
         if backend == "native":
-            raise RuntimeError(f"the native Fuzzy ART kernel is unavailable: {_NATIVE['error']}")
+            raise RuntimeError(f"the native Fuzzy ART kernel is unavailable: {KERNEL.error}")
         use_native = False
     if use_native:
         if w.device.type != "cpu" or w.dtype not in (torch.float32, torch.float64):

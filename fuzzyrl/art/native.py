@@ -1,11 +1,9 @@
 r"""The native CPU backend of Fuzzy ART learning: find a C compiler, build, cache, load, call.
 
 The kernel is ``fuzzy_art_kernel.c`` next to this file (package data), one type-generic body
-compiled for ``float`` and ``double`` (``art_learn_f32``, ``art_learn_f64``). It is compiled on
-first use with the system C compiler (``$CC``, else ``cc``, ``gcc`` or ``clang``; ``-O3
--ffp-contract=off``, plus ``-march=native`` where the compiler takes it) into
-``$FUZZYRL_CACHE_DIR`` (default ``$XDG_CACHE_HOME/fuzzyrl`` or ``~/.cache/fuzzyrl``), under a
-name keyed on the source, compiler, flags and machine, and loaded with ``ctypes``. Set
+compiled for ``float`` and ``double`` (``art_learn_f32``, ``art_learn_f64``), built, cached and
+loaded by :class:`fuzzyrl.native_build.NativeKernel` (system C compiler, ``-O3
+-ffp-contract=off``, ``-march=native`` where taken, ``$FUZZYRL_CACHE_DIR``). Set
 ``FUZZYRL_ART_NATIVE=0`` to disable it; :func:`native_available` says whether it loaded.
 
 The networks are split over ``torch.get_num_threads()`` threads (interleaved, so big and small
@@ -26,18 +24,13 @@ inputs. :func:`_learn_native_` takes the flattened, validated arguments of
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
-import platform
-import shutil
-import subprocess
-import tempfile
-import threading
-import warnings
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import torch
+
+from ..native_build import NativeKernel
+from ..native_build import cache_dir as _cache_dir  # noqa: F401  (fuzzyrl.ga_native imports it, for now)
 
 __all__ = ["native_available"]
 
@@ -46,71 +39,16 @@ _KERNEL_FILE = Path(__file__).with_name("fuzzy_art_kernel.c")
 
 _CREATED, _RESONATED = 1, 2  # flag bits of the kernel's output
 
-_NATIVE: dict = {"lib": None, "error": None, "tried": False, "warned": False}
-_NATIVE_LOCK = threading.Lock()
 _POOL: ThreadPoolExecutor | None = None
 
 
-def _cache_dir() -> Path:
-    root = os.environ.get("FUZZYRL_CACHE_DIR") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"),
-        "fuzzyrl",
-    )
-    return Path(root)
-
-
-def _compile_native():
-    """Build (or find in the cache) the kernel's shared library and load it with ctypes."""
-    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
-    if not cc:
-        raise RuntimeError("no C compiler found (set CC, or install gcc/clang)")
-    src = _KERNEL_FILE.read_text()
-    base = ["-O3", "-ffp-contract=off", "-fno-strict-aliasing", "-fPIC", "-shared", "-std=gnu99"]
-    key = hashlib.sha256(
-        "\0".join(
-            [src, cc, " ".join(base), platform.machine(), platform.processor(), platform.node()]
-        ).encode()
-    ).hexdigest()[:16]
-    out_dir = _cache_dir()
-    lib_path = out_dir / f"fuzzy_art_{key}.so"
-    if not lib_path.exists():
-        out_dir.mkdir(parents=True, exist_ok=True)
-        errors = []
-        with tempfile.TemporaryDirectory(dir=out_dir) as tmp:
-            # an absolute path: the kernel includes itself (#include __FILE__)
-            c_file = Path(tmp).absolute() / "fuzzy_art_kernel.c"
-            c_file.write_text(src)
-            tmp_lib = Path(tmp) / "fuzzy_art.so"
-            # -march=native where the compiler knows it: AVX on x86 (the tile is 32-byte vectors)
-            for flags in (base + ["-march=native"], base):
-                r = subprocess.run(
-                    [cc, *flags, str(c_file), "-o", str(tmp_lib), "-lm"],
-                    capture_output=True,
-                    text=True,
-                )
-                if r.returncode == 0:
-                    os.replace(
-                        tmp_lib, lib_path
-                    )  # atomic: concurrent builds cannot see half a file
-                    break
-                errors.append(r.stderr.strip()[-2000:])
-            else:
-                raise RuntimeError(
-                    f"compiling the Fuzzy ART kernel with {cc} failed:\n" + "\n".join(errors)
-                )
-    lib = ctypes.CDLL(str(lib_path))
+def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
+    """Argument types of ``art_learn_f32`` / ``art_learn_f64``."""
     for name in ("art_learn_f32", "art_learn_f64"):
         f = getattr(lib, name)
         f.restype = ctypes.c_int
         f.argtypes = (
-            [
-                ctypes.c_void_p,
-                ctypes.c_int64,
-                ctypes.c_int64,
-                ctypes.c_void_p,
-                ctypes.c_int64,
-                ctypes.c_int64,
-            ]
+            [ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64, ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64]
             + [ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64]
             + [ctypes.c_void_p] * 4
             + [ctypes.c_int, ctypes.c_int, ctypes.c_int64]
@@ -120,29 +58,17 @@ def _compile_native():
     return lib
 
 
+KERNEL = NativeKernel(_KERNEL_FILE, name="fuzzy_art", env="FUZZYRL_ART_NATIVE", what="Fuzzy ART kernel",
+                      fallback="torch", setup=_declare)
+"""the kernel's build and load state (:class:`fuzzyrl.native_build.NativeKernel`)"""
+
+
 def native_available(warn: bool = False) -> bool:
     """Whether the native CPU kernel compiled and loaded (compiles it on the first call).
 
     Set ``FUZZYRL_ART_NATIVE=0`` to disable it. With ``warn``, a failure is reported once.
     """
-    with _NATIVE_LOCK:
-        if not _NATIVE["tried"]:
-            _NATIVE["tried"] = True
-            if os.environ.get("FUZZYRL_ART_NATIVE", "1") == "0":
-                _NATIVE["error"] = "disabled by FUZZYRL_ART_NATIVE=0"
-            else:
-                try:
-                    _NATIVE["lib"] = _compile_native()
-                except Exception as err:  # no compiler, odd platform: the torch backend still works
-                    _NATIVE["error"] = str(err)
-        if _NATIVE["lib"] is None and warn and not _NATIVE["warned"]:
-            _NATIVE["warned"] = True
-            if not _NATIVE["error"].startswith("disabled"):
-                warnings.warn(
-                    f"fuzzyrl.art: native kernel unavailable, using torch ({_NATIVE['error']})",
-                    stacklevel=3,
-                )
-        return _NATIVE["lib"] is not None
+    return KERNEL.available(warn)
 
 
 def _pool(n: int) -> ThreadPoolExecutor:
@@ -170,7 +96,8 @@ def _learn_native_(w, n, x, rho, beta, alpha, act, variant, on_full, block):
     err_t = torch.full((p,), -1, dtype=torch.long)
     act_u8 = None if act is None else act.to(torch.uint8).contiguous()
     xsp = 0 if x.dim() == 2 else b * d
-    fn = _NATIVE["lib"].art_learn_f32 if w.dtype == torch.float32 else _NATIVE["lib"].art_learn_f64
+    lib = KERNEL.library()
+    fn = lib.art_learn_f32 if w.dtype == torch.float32 else lib.art_learn_f64
     # threads: split the networks (interleaved, so big and small ones mix); small jobs run inline
     nthreads = min(torch.get_num_threads(), p)
     if (

@@ -6,11 +6,10 @@ Inference only (no gradients): the differentiable path is the torch module. The 
 as the Warp kernel and processes a batch in blocks of samples with the set, rule and output loops
 outside the per-sample loop, so the compiler vectorises every stage (SIMD over samples).
 
-It is compiled on first use with the system C compiler and cached, with the compiler search
-and cache directory of the Fuzzy ART kernel (:mod:`fuzzyrl.art.native`: ``$CC``, else ``cc``,
-``gcc`` or ``clang``; ``-O3 -ffp-contract=off``, plus ``-march=native`` where the compiler takes
-it; ``$FUZZYRL_CACHE_DIR``, the file name keyed on source, compiler, flags and machine), and
-loaded with ``ctypes``. It adds ``-fno-trapping-math`` (no floating-point traps are enabled, so
+It is compiled on first use with the system C compiler, cached and loaded by
+:class:`fuzzyrl.native_build.NativeKernel` (``$CC``, else ``cc``, ``gcc`` or ``clang``; ``-O3
+-ffp-contract=off``, plus ``-march=native`` where the compiler takes it; ``$FUZZYRL_CACHE_DIR``,
+the file name keyed on source, compiler, flags and machine). It adds ``-fno-trapping-math`` (no floating-point traps are enabled, so
 results are unchanged): without it GCC will not turn the centroid loop's compares into vector
 min/max, and that loop runs 5-7x slower. Set ``FUZZYRL_FUZZY_NATIVE=0`` to disable it; :func:`native_available`
 says whether it loaded (and :func:`native_error` why not). Without a compiler the Warp kernel
@@ -23,29 +22,18 @@ can build it once and call the kernel with two arguments (:meth:`NativeLibrary.i
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
-import platform
-import shutil
-import subprocess
-import tempfile
-import threading
-import warnings
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import torch
 
-from fuzzyrl.art.native import _cache_dir
+from fuzzyrl.native_build import NativeKernel
 
 __all__ = ["Job", "native_available", "native_error", "library", "block_size", "run_jobs"]
 
 # the C source, shipped as package data (pyproject.toml: [tool.setuptools.package-data])
 _KERNEL_FILE = Path(__file__).with_name("inference_kernel.c")
-_FLAGS = ["-O3", "-ffp-contract=off", "-fno-trapping-math", "-fno-strict-aliasing", "-fPIC", "-shared", "-std=gnu99"]
 _ENV = "FUZZYRL_FUZZY_NATIVE"
-_NATIVE: dict = {"lib": None, "error": None, "tried": False, "warned": False}
-_LOCK = threading.Lock()
 _POOL: ThreadPoolExecutor | None = None
 _SCRATCH_BYTES = 32 * 1024  # a block's scratch fits a core's L1 data cache
 _MIN_PER_THREAD = 32_768  # samples below which a thread hand-off costs more than it saves
@@ -84,31 +72,9 @@ class NativeLibrary:
         self.scratch_len.argtypes = [ctypes.c_void_p, ctypes.c_int64]
 
 
-def _compile() -> NativeLibrary:
-    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
-    if not cc:
-        raise RuntimeError("no C compiler found (set CC, or install gcc/clang)")
-    src = _KERNEL_FILE.read_text()
-    key = hashlib.sha256(
-        "\0".join([src, cc, " ".join(_FLAGS), platform.machine(), platform.processor(), platform.node()]).encode()
-    ).hexdigest()[:16]
-    lib_path = _cache_dir() / f"fuzzy_inference_{key}.so"
-    if not lib_path.exists():
-        lib_path.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=lib_path.parent) as tmp:
-            c_file = Path(tmp).absolute() / "inference_kernel.c"  # absolute: the file includes itself
-            c_file.write_text(src)
-            out = Path(tmp) / "fuzzy_inference.so"
-            errors = []
-            for flags in (_FLAGS + ["-march=native"], _FLAGS):  # -march=native where known (AVX)
-                res = subprocess.run([cc, *flags, str(c_file), "-o", str(out), "-lm"], capture_output=True, text=True)
-                if res.returncode == 0:
-                    os.replace(out, lib_path)  # atomic: a concurrent build never sees half a file
-                    break
-                errors.append(res.stderr.strip()[-2000:])
-            else:
-                raise RuntimeError(f"compiling inference_kernel.c with {cc} failed:\n" + "\n".join(errors))
-    return NativeLibrary(ctypes.CDLL(str(lib_path)))
+KERNEL = NativeKernel(_KERNEL_FILE, name="fuzzy_inference", env=_ENV, what="fuzzy inference kernel",
+                      fallback="the Warp kernel", flags=["-fno-trapping-math"], setup=NativeLibrary)
+"""the kernel's build and load state (:class:`fuzzyrl.native_build.NativeKernel`)"""
 
 
 def native_available(warn: bool = False) -> bool:
@@ -117,33 +83,17 @@ def native_available(warn: bool = False) -> bool:
     Set ``FUZZYRL_FUZZY_NATIVE=0`` to disable it. With ``warn``, a failure (other than being
     disabled) is reported once.
     """
-    with _LOCK:
-        if not _NATIVE["tried"]:
-            _NATIVE["tried"] = True
-            if os.environ.get(_ENV, "1") == "0":
-                _NATIVE["error"] = f"disabled by {_ENV}=0"
-            else:
-                try:
-                    _NATIVE["lib"] = _compile()
-                except Exception as err:  # no compiler, odd platform: the Warp kernel still works
-                    _NATIVE["error"] = str(err)
-        if _NATIVE["lib"] is None and warn and not _NATIVE["warned"]:
-            _NATIVE["warned"] = True
-            if not _NATIVE["error"].startswith("disabled"):
-                warnings.warn(f"fuzzyrl.fuzzy: native inference kernel unavailable ({_NATIVE['error']})", stacklevel=3)
-        return _NATIVE["lib"] is not None
+    return KERNEL.available(warn)
 
 
 def native_error() -> str | None:
     """Why the native kernel is not available (None if it loaded or was not tried yet)."""
-    return _NATIVE["error"]
+    return KERNEL.error
 
 
 def library() -> NativeLibrary:
     """The loaded library; raises ``RuntimeError`` naming the reason when it is unavailable."""
-    if not native_available():
-        raise RuntimeError(f"the native fuzzy inference kernel is unavailable: {_NATIVE['error']}")
-    return _NATIVE["lib"]
+    return KERNEL.library()
 
 
 def block_size(lib: NativeLibrary, ip: torch.Tensor, dtype: torch.dtype) -> int:

@@ -6,6 +6,8 @@ don't-care inputs and weights, 1-2 outputs, min or product t-norm, each defuzzif
 supports, alone or as a population of 3 with per-member sets and consequents.
 """
 
+import copy
+
 import pytest
 import torch
 from fuzzy_cases import reference_controller
@@ -181,11 +183,18 @@ def test_backend_errors():
         ControllerKernel(flc, device="cuda", backend="native")
 
 
+def fresh_kernel():
+    """A copy of the kernel's build state that has not been tried yet (the loaded one is kept)."""
+    k = copy.copy(native.KERNEL)
+    k.reset()
+    return k
+
+
 @pytest.mark.parametrize("env", [{"FUZZYRL_FUZZY_NATIVE": "0"}, {"CC": "/nonexistent/cc"}], ids=["disabled", "no-compiler"])
 def test_fallback_without_native(tmp_path, monkeypatch, env):
     """Disabled by the env var, or no working compiler (and an empty cache): auto runs Warp,
     native raises naming the reason."""
-    monkeypatch.setattr(native, "_NATIVE", {"lib": None, "error": None, "tried": False, "warned": False})
+    monkeypatch.setattr(native, "KERNEL", fresh_kernel())
     monkeypatch.setenv("FUZZYRL_CACHE_DIR", str(tmp_path))
     for k, v in env.items():
         monkeypatch.setenv(k, v)
@@ -194,7 +203,7 @@ def test_fallback_without_native(tmp_path, monkeypatch, env):
     if disabled:
         kernel = ControllerKernel(flc)
     else:
-        with pytest.warns(UserWarning, match="native inference kernel unavailable"):
+        with pytest.warns(UserWarning, match="native fuzzy inference kernel unavailable"):
             kernel = ControllerKernel(flc)
     assert kernel.backend == "warp" and not native.native_available()
     x = random_inputs(flc, 100, 0)
@@ -206,7 +215,7 @@ def test_fallback_without_native(tmp_path, monkeypatch, env):
 
 @needs_native
 def test_native_builds_into_an_empty_cache(tmp_path, monkeypatch):
-    monkeypatch.setattr(native, "_NATIVE", {"lib": None, "error": None, "tried": False, "warned": False})
+    monkeypatch.setattr(native, "KERNEL", fresh_kernel())
     monkeypatch.setenv("FUZZYRL_CACHE_DIR", str(tmp_path))
     assert native.native_available() and native.native_error() is None
     assert len(list(tmp_path.glob("fuzzy_inference_*.so"))) == 1
