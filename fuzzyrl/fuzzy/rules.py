@@ -211,7 +211,14 @@ def parse_rules(
 
     Raises:
         RuleSyntaxError: with 1-based line and column, and the allowed names where relevant.
+        ValueError: two inputs (or two outputs) whose names differ only in case -- names match
+            case-insensitively, as set names do, so the text could not tell them apart.
     """
+    for role, variables in (("input", inputs), ("output", outputs)):
+        names = [v.name.lower() for v in variables]
+        dup = sorted({v.name for v in variables if names.count(v.name.lower()) > 1})
+        if dup:
+            raise ValueError(f"duplicate {role} names {dup}: names are case-insensitive in rule text")
     ants: list[list[int]] = []
     cons: list[list[float]] = []
     weights: list[float] = []

@@ -12,3 +12,8 @@ cases:
   - {id: no-consequent, kind: file, loader: rules, content: "IF d1 IS LOW THEN", error: RuleSyntaxError, match: "expected an output name, found end of line"}
   - {id: only-comments, kind: file, loader: rules, content: "# nothing here\n\n", error: RuleSyntaxError, match: "no rules found"}
   - {id: python-code, kind: file, loader: rules, content: "IF __import__('os').system('touch @MARKER@') IS LOW THEN left IS VL", error: RuleSyntaxError, match: "unknown input '__import__'|unexpected character"}
+  - id: parse-rules-x-and-X
+    kind: python
+    code: "from fuzzyrl import Variable, parse_rules, triangle\nv = [Variable(n, [triangle('lo', 0, 0, 1)], (0, 1)) for n in ('x', 'X')]\nparse_rules('IF X IS lo THEN left IS H', v, sample.outputs())"
+    error: ValueError
+    match: "duplicate input names \\['X', 'x'\\]: names are case-insensitive in rule text"
