@@ -185,3 +185,21 @@ def test_checkpoint_round_trip_and_missing(tmp_path):
     assert back["step"] == 7 and torch.equal(back["q"], state["q"]) and back["names"] == ["a", "b"]
     with pytest.raises(FileNotFoundError, match="checkpoint not found"):
         load_checkpoint(tmp_path / "nope.pt")
+
+
+def test_p3_world_nan_commands_cannot_poison_the_state():
+    """A NaN walk or head command is defined (no move / hold the joint), never a NaN pose (#16)."""
+    from fuzzyrl.envs.legged.p3_world import P3World
+
+    nan, inf = float("nan"), float("inf")
+    w = P3World(3, seed=1)
+    ref = P3World(3, seed=1)
+    walk = torch.tensor([[nan, 0.2, nan], [0.5, 0.0, 0.1], [inf, -inf, 0.0]])
+    head = torch.tensor([[nan, 0.1, 0.0], [0.0, nan, nan], [inf, 0.0, 0.0]])
+    for _ in range(5):
+        w.step(walk, head)
+        ref.step(torch.tensor([[0.0, 0.2, 0.0], [0.5, 0.0, 0.1], [1.0, -1.0, 0.0]]),
+                 torch.where(torch.isnan(head), ref.head, head))
+    for name in ("pose", "ball", "head", "head_cmd"):
+        assert torch.isfinite(getattr(w, name)).all(), name
+        assert torch.equal(getattr(w, name), getattr(ref, name)), name

@@ -244,10 +244,16 @@ class P3World:
             walk: ``[N, 3]`` forward, strafe (left +), turn (left +) in [-1, 1] (clipped),
                 fractions of :attr:`top_speed`.
             head: ``[N, 3]`` commanded (pan, tilt, mouth) [rad] (clipped to the limits).
+
+        Non-finite commands (defined, no host sync): a NaN walk entry is 0 (that axis does not
+        move), a NaN head entry holds that joint where it is; +-inf saturate like any value
+        beyond the limits. So a NaN from a learner can never put a NaN into the world's state.
         """
         c, dt = self.config, self.config.dt
         if walk.shape != (self.num_robots, 3) or head.shape != (self.num_robots, 3):
             raise ValueError(f"walk and head must be [{self.num_robots}, 3], got {list(walk.shape)}, {list(head.shape)}")
+        walk = torch.nan_to_num(walk, nan=0.0)
+        head = torch.where(torch.isnan(head), self.head, head)
         v = walk.clamp(-1.0, 1.0) * self.top_speed * dt  # [N, 3] step in the robot frame
         if c.noise:
             n = self._normal(self.tick, _STREAM_WALK, 3)
