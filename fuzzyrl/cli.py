@@ -3,7 +3,10 @@
 ::
 
     fuzzyrl --version
-    fuzzyrl list                          configs found (./configs and the repository's)
+    fuzzyrl list [configs|maps|envs|benchmarks|trainers]
+                                          configs found (./configs and the repository's), ...
+    fuzzyrl show CONFIG [key=value ...]   a config's keys: value, default where it differs, doc
+    fuzzyrl warmup [--device cpu|cuda]    build every kernel once (first SoccerEnv: ~25 s cold)
     fuzzyrl train CONFIG [key=value ...]  run a trainer from a YAML preset, with overrides
     fuzzyrl train --resume RUN [--extend] [threads=N device=D]
                                           continue a killed run from its last checkpoint
@@ -155,13 +158,68 @@ def _set_threads(n: int | None) -> None:
         torch.set_num_threads(int(n))
 
 
+LISTS = ("configs", "maps", "envs", "benchmarks", "trainers")
+"""what ``fuzzyrl list`` lists"""
+
+
+def _table(rows: list[dict], keys: list[str]) -> None:
+    widths = [max(len(k), *(len(str(r[k])) for r in rows)) for k in keys]
+    for r in [dict(zip(keys, keys)), *rows]:
+        print("  ".join(f"{str(r[k]):<{w}}" for k, w in zip(keys, widths)).rstrip())
+
+
 def cmd_list(args) -> int:
+    from . import catalog
+
+    what = args.what or "configs"
+    if what not in LISTS:
+        raise UserError(f"list: {what!r} is not one of {', '.join(LISTS)}")
+    if what == "maps":
+        _table(catalog.maps(), ["name", "size_m", "walls", "starts", "description"])
+    elif what == "envs":
+        _table(catalog.envs(), ["name", "kind", "what"])
+    elif what == "benchmarks":
+        _table([{"name": k, "script": f"benchmarks/{v}"} for k, v in BENCHMARKS.items()], ["name", "script"])
+    elif what == "trainers":
+        _table([{"name": k, "what": v} for k, v in TRAINERS.items()], ["name", "what"])
+    else:
+        _list_configs()
+    return 0
+
+
+def cmd_show(args) -> int:
+    """The keys of a config (preset + overrides): value, default where it differs, doc."""
+    from . import catalog
+    from .config import config_to_dict
+
+    path = resolve_config(args.config)
+    trainer, preset = _preset_of(path)
+    module = _trainer_module(trainer)
+    config = _load(module, preset, args.overrides, str(path))
+    title = f"{path}  (trainer {trainer}: {TRAINERS[trainer]})"
+    print(catalog.show_config(module.Config, config_to_dict(config), title=title))
+    return 0
+
+
+def cmd_warmup(args) -> int:
+    """Build every kernel once (Warp modules, native libraries), so later runs start fast."""
+    from . import catalog
+
+    devices = tuple(args.device) if args.device else ("cpu",)
+    report = catalog.warmup(devices, progress=lambda what: print(f"building {what} ...", flush=True))
+    for what, seconds, status in report:
+        print(f"{seconds:7.1f} s  {what}: {status}")
+    failed = [r for r in report if r[2] != "ok"]
+    return 1 if failed else 0
+
+
+def _list_configs() -> None:
     from .config import read_preset
 
     configs = find_configs()
     if not configs:
         print("no configs found")
-        return 0
+        return
     width = max(len(n) for n in configs)
     for name, path in configs.items():
         try:
@@ -169,7 +227,6 @@ def cmd_list(args) -> int:
         except Exception as err:  # a broken preset is listed, not fatal
             trainer = f"(unreadable: {err})"
         print(f"{name:<{width}}  trainer={trainer}  {path}")
-    return 0
 
 
 def _preset_of(path: Path, module=None) -> tuple[str, dict]:
@@ -433,7 +490,16 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"fuzzyrl {_version()}")
     parser.add_argument("--debug", action="store_true", help="show the traceback of an error")
     sub = parser.add_subparsers(dest="command", required=True)
-    sub.add_parser("list", help="list the configs found").set_defaults(func=cmd_list)
+    p = sub.add_parser("list", help="list configs (default), maps, envs, benchmarks or trainers")
+    p.add_argument("what", nargs="?", help=f"one of: {', '.join(LISTS)} (default: configs)")
+    p.set_defaults(func=cmd_list)
+    p = sub.add_parser("show", help="a config's keys: value, default, doc")
+    p.add_argument("config", help="a YAML preset path or a config name from `fuzzyrl list`")
+    p.add_argument("overrides", nargs="*", help="key=value overrides")
+    p.set_defaults(func=cmd_show)
+    p = sub.add_parser("warmup", help="build every kernel once (Warp modules, native libraries)")
+    p.add_argument("--device", action="append", help="cpu (default) and/or cuda; repeatable")
+    p.set_defaults(func=cmd_warmup)
     p = sub.add_parser("train", help="train from a config")
     p.add_argument("config", nargs="?", help="a YAML preset path or a config name from `fuzzyrl list` "
                    "(with --resume: optional, must describe the run)")

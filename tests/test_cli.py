@@ -55,17 +55,30 @@ def test_demo_writes_control_surfaces(tmp_path):
 
 def test_version_and_help_stay_light():
     assert run("--version").stdout.strip() == "fuzzyrl 0.1.0"
-    # cli.py itself imports neither torch nor warp for --help (fuzzyrl/__init__ is stood in for:
-    # it imports torch for the library API)
-    code = ("import importlib.util, sys, types\n"
-            "pkg = types.ModuleType('fuzzyrl'); pkg.__path__ = [sys.argv[1]]; sys.modules['fuzzyrl'] = pkg\n"
-            "spec = importlib.util.spec_from_file_location('fuzzyrl.cli', sys.argv[1] + '/cli.py')\n"
-            "m = importlib.util.module_from_spec(spec); sys.modules['fuzzyrl.cli'] = m; spec.loader.exec_module(m)\n"
-            "try:\n    m.main(['--help'])\nexcept SystemExit:\n    pass\n"
+    # neither the package (its names are imported on first access) nor cli.py loads torch, warp or
+    # torchrl for --help: 0.2 s instead of 1.6-1.9 s
+    code = ("import sys\nfrom fuzzyrl.cli import main\n"
+            "try:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
             "print(sorted(k for k in sys.modules if k.split('.')[0] in ('torch', 'warp', 'torchrl')))\n")
-    out = subprocess.run([sys.executable, "-c", code, str(ROOT / "fuzzyrl")], capture_output=True, text=True,
-                         timeout=60)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert "usage: fuzzyrl" in out.stdout and out.stdout.strip().endswith("[]"), out.stdout[-300:] + out.stderr
+
+
+def test_list_show_and_their_errors():
+    maps = run("list", "maps").stdout
+    assert "p1_complex" in maps and "random_maze:ROWSxCOLS:SEED" in maps
+    assert "fuzzyrl/Wheeled-v0" in run("list", "envs").stdout
+    assert "ensemble_tbf" in run("list", "trainers").stdout and "p1_learning.py" in run("list", "benchmarks").stdout
+    assert "p1_smoke" in run("list").stdout
+    proc = run("list", "bogus", check=False)
+    assert proc.returncode == 2 and proc.stderr.strip() == (
+        "fuzzyrl: list: 'bogus' is not one of configs, maps, envs, benchmarks, trainers")
+    shown = run("show", "p4_eq19", "runs=3").stdout.splitlines()
+    runs_line = next(line for line in shown if line.startswith("runs "))
+    assert "= 3" in runs_line and "[default: 30]" in runs_line
+    assert any(line.startswith("ensemble.rho ") and "(0.8, 0.92)   [default: (0.86, 0.92)]" in line for line in shown)
+    proc = run("show", "p4_eq19", "runs=-1", check=False)
+    assert proc.returncode == 2 and "runs" in proc.stderr and "Traceback" not in proc.stderr
 
 
 def test_user_error_is_one_line_exit_2_and_debug_shows_the_traceback(tmp_path):
@@ -137,3 +150,8 @@ def test_interpolation_never_reads_the_environment(tmp_path, monkeypatch):
         assert "leaked" not in str(err.value)
     (tmp_path / "c.yaml").write_text("seed: 3\nfcs: {pm: 0.5}\nother: ${seed}\n")
     assert read_preset(tmp_path / "c.yaml")["other"] == 3  # a reference to another key is fine
+
+
+def test_warmup_builds_every_kernel():
+    out = run("warmup").stdout
+    assert out.count(": ok") == 7, out
