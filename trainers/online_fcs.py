@@ -215,10 +215,10 @@ def jitter_starts(sim, config: Config, seed: int, members: torch.Tensor | None =
     from fuzzyrl.rng import KeyedRNG
 
     n = sim.model.num_robots
-    members = torch.arange(n) if members is None else members
-    noise = KeyedRNG(seed + 7919, members).normal((3,))
     pose = sim.get_pose()
-    std = torch.tensor([config.start_jitter[0], config.start_jitter[0], config.start_jitter[1]])
+    members = torch.arange(n) if members is None else members
+    noise = KeyedRNG(seed + 7919, members.to(pose.device)).normal((3,))
+    std = torch.tensor([config.start_jitter[0], config.start_jitter[0], config.start_jitter[1]], device=pose.device)
     sim.set_pose(pose + noise * std)
     sim.mark()
 
@@ -234,8 +234,10 @@ def build_learner(config: Config, robot, P: int, members: torch.Tensor | None = 
     pc = torch.tensor([grid[c][1] for c in cell.tolist()])
     lf = torch.tensor([grid[c][2] for c in cell.tolist()])
     hflc = p1_hflc(batch_shape=(P,), initial=config.initial).to(config.device)
+    dev = hflc.default.device  # the learner's tensors live where its controller does
     learner = OnlineFCS(hflc, config.fcs, robot_width=robot.width, robot_length=robot.length, seed=config.seed,
-                        members=members, per_learner={"pm": pm, "pc": pc, "length_factor": lf})
+                        members=members.to(dev), per_learner={"pm": pm.to(dev), "pc": pc.to(dev),
+                                                              "length_factor": lf.to(dev)})
     return hflc, learner
 
 
