@@ -175,7 +175,7 @@ def _timed(what: str, fn: Callable[[], Any], out: list[tuple[str, float, str]]) 
 def warmup(devices: tuple[str, ...] = ("cpu",), progress: Callable[[str], None] | None = None) -> list[tuple[str, float, str]]:
     """Build (or load from the caches) every kernel fuzzyrl runs: the wheeled simulator with the
     P1 and P4 presets, the soccer simulator at both levels, the fuzzy inference kernel (Warp and
-    native), and the native Fuzzy ART and Q(lambda) libraries. Returns ``(what, seconds, status)``.
+    native), and the native Fuzzy ART, Q(lambda) and GA libraries. Returns ``(what, seconds, status)``.
     Later processes load the built modules from Warp's kernel cache and ``$FUZZYRL_CACHE_DIR``."""
     import torch
 
@@ -227,6 +227,13 @@ def warmup(devices: tuple[str, ...] = ("cpu",), progress: Callable[[str], None] 
         if not td_native.native_available():
             raise RuntimeError("the native Q(lambda) library did not build")
 
+    def ga():
+        from fuzzyrl import ga_native
+
+        if not ga_native.native_available():
+            raise RuntimeError(f"the native GA library did not build ({ga_native.native_error()})")
+
     step("native Fuzzy ART library", art)
     step("native Q(lambda) library", td)
+    step("native GA offspring library", ga)
     return out

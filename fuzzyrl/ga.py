@@ -531,6 +531,7 @@ def ga_offspring(
     *,
     low: Tensor | None = None,
     high: Tensor | None = None,
+    backend: str = "auto",
 ) -> Tensor:
     """The next generation of ``G`` populations at once: selection -> crossover -> mutation ->
     elitism (the "ask" half; evaluate it yourself, or use :func:`ga_generation`).
@@ -546,6 +547,12 @@ def ga_offspring(
         rng: ``uniform(shape) -> [G, *shape]`` (a :class:`~fuzzyrl.rng.KeyedRNG` over the ``G``
             population ids makes each population's evolution independent of ``G``).
         config: :class:`RealGAConfig`. low, high: ``[L]`` or scalar gene bounds (optional).
+        backend: ``"auto"`` (the fused native CPU kernel of :mod:`fuzzyrl.ga_native` where it
+            built and supports the settings, else torch), ``"torch"``, or ``"native"`` (an error
+            naming the reason when it cannot run). The native kernel draws a
+            :class:`~fuzzyrl.rng.KeyedRNG`'s numbers itself, bit for bit; its mutation normals are
+            correctly rounded where torch's CPU ``erfinv`` is 1 ulp off in ~0.03 % of draws, so a
+            mutated gene may differ from the torch path's by at most ``sigma * 2**-20``.
 
     Returns:
         ``[G, N, L]``: the ``e`` elites first, then the children.
@@ -568,6 +575,14 @@ def ga_offspring(
     if low is not None and high is not None and bool((torch.as_tensor(low) > torch.as_tensor(high)).any()):
         raise ValueError(f"low, high: need low <= high per gene, got {torch.as_tensor(low).tolist()} > "
                          f"{torch.as_tensor(high).tolist()}")
+    if backend not in ("auto", "torch", "native"):
+        raise ValueError(f"backend: must be 'auto', 'torch' or 'native', got {backend!r}")
+    if backend != "torch":
+        from .ga_native import ga_offspring_native  # lazy: builds the kernel on first use
+
+        out = ga_offspring_native(genes, fitness, rng, config, low=low, high=high, strict=backend == "native")
+        if out is not NotImplemented:
+            return out  # the kernel refuses NaN/inf genes itself, with the ValueError below
     finite = torch.isfinite(genes)
     if not bool(finite.all()):
         g, n, gene = (int(v) for v in torch.nonzero(~finite)[0])
@@ -609,6 +624,7 @@ def ga_generation(
     *,
     low: Tensor | None = None,
     high: Tensor | None = None,
+    backend: str = "auto",
 ) -> RealGAState:
     """One generation: :func:`ga_offspring`, then ``evaluate(genes [G, N, L]) -> [G, N]`` on all
     ``N`` (elites included, so a noisy fitness is re-measured; apply
@@ -617,7 +633,7 @@ def ga_generation(
     Returns:
         the new :class:`RealGAState` (``generation + 1``).
     """
-    genes = ga_offspring(state.genes, state.fitness, rng, config, low=low, high=high)
+    genes = ga_offspring(state.genes, state.fitness, rng, config, low=low, high=high, backend=backend)
     fitness = evaluate(genes)
     _check_shape("evaluate", fitness, genes.shape[:2], "evaluate must return [G, N]")
     return RealGAState(genes, fitness, state.generation + 1)

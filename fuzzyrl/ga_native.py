@@ -35,8 +35,8 @@ multiply) is ~30%, the normals ~20% and reading / writing the genes most of the 
 
 Build: on first use with the system C compiler (``$CC``, else ``cc``, ``gcc`` or ``clang``;
 ``-O3 -ffp-contract=off -fno-trapping-math -fno-math-errno``, plus ``-march=native`` where the
-compiler takes it) into the cache of :mod:`fuzzyrl.art.native` (``$FUZZYRL_CACHE_DIR``), the
-file name keyed on source, compiler, flags and machine. The two ``-fno-*`` flags let GCC
+compiler takes it) by :class:`fuzzyrl.native_build.NativeKernel` into ``$FUZZYRL_CACHE_DIR``,
+the file name keyed on source, compiler, flags and machine. The two ``-fno-*`` flags let GCC
 vectorise the erfinv's selects and square roots (no floating-point traps are enabled and errno
 is not read, so results are unchanged). Set ``FUZZYRL_GA_NATIVE=0`` to disable it;
 :func:`native_available` says whether it loaded, and :func:`native_error` why not. Populations
@@ -47,31 +47,21 @@ not depend on the thread count).
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import math
-import os
-import platform
-import shutil
-import subprocess
-import tempfile
-import threading
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import torch
 from torch import Tensor
 
-from .art.native import _cache_dir
+from .native_build import NativeKernel
 from .rng import KeyedRNG
 
-__all__ = ["native_available", "native_error", "ga_offspring_native"]
+__all__ = ["native_available", "native_error", "ga_offspring_native", "KERNEL"]
 
 # the C source, shipped as package data (pyproject.toml: "fuzzyrl" = ["*.c"])
 _KERNEL_FILE = Path(__file__).with_name("ga_kernel.c")
-_FLAGS = ["-O3", "-ffp-contract=off", "-fno-trapping-math", "-fno-math-errno", "-fno-strict-aliasing", "-fPIC", "-shared", "-std=gnu99"]
 _ENV = "FUZZYRL_GA_NATIVE"
-_NATIVE: dict = {"lib": None, "error": None, "tried": False}
-_LOCK = threading.Lock()
 _POOL: ThreadPoolExecutor | None = None
 _MIN_GENES_PER_THREAD = 200_000  # below this a thread hand-off costs more than it saves
 _STREAM_BYTES = 8 << 20  # outputs above this bypass the cache (non-temporal stores)
@@ -120,31 +110,7 @@ class _Job(ctypes.Structure):
     ]
 
 
-def _compile() -> ctypes.CDLL:
-    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
-    if not cc:
-        raise RuntimeError("no C compiler found (set CC, or install gcc/clang)")
-    src = _KERNEL_FILE.read_text()
-    key = hashlib.sha256(
-        "\0".join([src, cc, " ".join(_FLAGS), platform.machine(), platform.processor(), platform.node()]).encode()
-    ).hexdigest()[:16]
-    lib_path = _cache_dir() / f"ga_kernel_{key}.so"
-    if not lib_path.exists():
-        lib_path.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=lib_path.parent) as tmp:
-            c_file = Path(tmp).absolute() / "ga_kernel.c"  # absolute: the file includes itself
-            c_file.write_text(src)
-            out = Path(tmp) / "ga_kernel.so"
-            errors = []
-            for flags in (_FLAGS + ["-march=native"], _FLAGS):  # -march=native where known (AVX2)
-                res = subprocess.run([cc, *flags, str(c_file), "-o", str(out), "-lm"], capture_output=True, text=True)
-                if res.returncode == 0:
-                    os.replace(out, lib_path)  # atomic: a concurrent build never sees half a file
-                    break
-                errors.append(res.stderr.strip()[-2000:])
-            else:
-                raise RuntimeError(f"compiling ga_kernel.c with {cc} failed:\n" + "\n".join(errors))
-    lib = ctypes.CDLL(str(lib_path))
+def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
     for name in ("ga_offspring_f32", "ga_offspring_f64"):
         f = getattr(lib, name)
         f.restype = ctypes.c_int
@@ -156,24 +122,19 @@ def _compile() -> ctypes.CDLL:
     return lib
 
 
+KERNEL = NativeKernel(_KERNEL_FILE, name="ga_kernel", env=_ENV, what="GA offspring kernel", fallback="torch",
+                      flags=["-fno-trapping-math", "-fno-math-errno"], setup=_declare)
+"""the kernel's build and load state (:class:`fuzzyrl.native_build.NativeKernel`)"""
+
+
 def native_available() -> bool:
     """Whether the fused kernel compiled and loaded (compiles it on the first call)."""
-    with _LOCK:
-        if not _NATIVE["tried"]:
-            _NATIVE["tried"] = True
-            if os.environ.get(_ENV, "1") == "0":
-                _NATIVE["error"] = f"disabled by {_ENV}=0"
-            else:
-                try:
-                    _NATIVE["lib"] = _compile()
-                except Exception as err:  # no compiler, odd platform: torch still works
-                    _NATIVE["error"] = str(err)
-        return _NATIVE["lib"] is not None
+    return KERNEL.available()
 
 
 def native_error() -> str | None:
     """Why the native kernel is not available (None if it loaded or was not tried yet)."""
-    return _NATIVE["error"]
+    return KERNEL.error
 
 
 def _pool(n: int) -> ThreadPoolExecutor:
@@ -193,7 +154,7 @@ def _why_not(genes, fitness, rng, config, low, high) -> str | None:
     """Why the native path cannot run these arguments (None: it can). Invalid arguments are
     refused too, so that the torch path reports them in its own words."""
     if not native_available():
-        return f"native kernel unavailable ({_NATIVE['error']})"
+        return f"native kernel unavailable ({KERNEL.error})"
     if not isinstance(genes, Tensor) or genes.dim() != 3:
         return "genes: must be a [G, N, L] tensor"
     if genes.device.type != "cpu" or genes.dtype not in (torch.float32, torch.float64):
@@ -361,7 +322,7 @@ def ga_offspring_native(
         pc=float(config.pc), pm=pm, blx_scale=1.0 + 2.0 * float(config.alpha), blx_shift=float(config.alpha),
         mut_scale=2.0 / pm if pm > 0 else 0.0, v_lo=-1.0 + _EPS_V, v_hi=1.0 - _EPS_V, sqrt2=math.sqrt(2.0),
     )  # fmt: skip
-    lib = _NATIVE["lib"]
+    lib = KERNEL.library()
     fn = lib.ga_offspring_f32 if x.dtype == torch.float32 else lib.ga_offspring_f64
     nthreads = max(1, min(torch.get_num_threads(), G, G * N * L // _MIN_GENES_PER_THREAD))
     bounds = [(G * t // nthreads, G * (t + 1) // nthreads) for t in range(nthreads)]

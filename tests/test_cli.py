@@ -154,4 +154,4 @@ def test_interpolation_never_reads_the_environment(tmp_path, monkeypatch):
 
 def test_warmup_builds_every_kernel():
     out = run("warmup").stdout
-    assert out.count(": ok") == 7, out
+    assert out.count(": ok") == 8, out

@@ -185,7 +185,7 @@ def test_streamed_output_and_out_buffer(monkeypatch):
 
 @needs_native
 def test_in_kernel_hash_is_hash_uniform():
-    lib = gn._NATIVE["lib"]
+    lib = gn.KERNEL.library()
     for seed, member, counter in [(0, 0, 0), (7, 123, 99), (-5, 2**40, 3), (2**62, -1, 2**50)]:
         u = torch.empty(5000)
         lib.ga_hash_fill(u.data_ptr(), seed, member, counter, 17, u.numel())
@@ -203,7 +203,7 @@ def test_mutation_normals_against_torch_exhaustive(pm):
     ref = torch.erfinv((u * (2.0 / pm) - 1.0).clamp(-1.0 + 1e-6, 1.0 - 1e-6)) * math.sqrt(2.0)
     z = torch.empty_like(u)
     f = ctypes.c_float
-    assert gn._NATIVE["lib"].ga_mutation_z(u.data_ptr(), z.data_ptr(), u.numel(), f(2.0 / pm),
+    assert gn.KERNEL.library().ga_mutation_z(u.data_ptr(), z.data_ptr(), u.numel(), f(2.0 / pm),
                                            f(-1.0 + 1e-6), f(1.0 - 1e-6), f(math.sqrt(2.0))) == 0  # fmt: skip
     ulps = (z.view(torch.int32) - ref.view(torch.int32)).abs()
     assert int(ulps.max()) <= 2  # the erfinv's last bit, times sqrt(2) in float

@@ -30,7 +30,6 @@ from pathlib import Path
 import torch
 
 from ..native_build import NativeKernel
-from ..native_build import cache_dir as _cache_dir  # noqa: F401  (fuzzyrl.ga_native imports it, for now)
 
 __all__ = ["native_available"]
 
