@@ -108,11 +108,12 @@ class FCSParams:
     left and right swapped (before issue #15); ``"allow"`` -- no narrowing"""
     turn_draws: int = 8
     """offspring drawn per replaced rule with ``wrong_turn="skip"``"""
-    solve_clear: bool = True
-    """a trial solves its situation once it has gone eq 10's distance *and* the robot is again as
-    clear as at SB (front >= 2 W, left >= X1, right >= X2: the state eq 10 is derived from), or
-    has gone ``solve_cap`` times eq 10's distance; false: eq 10's distance alone (then a
-    situation often counts as solved mid-turn; before issue #15)"""
+    solve_clear: bool = False
+    """true: a trial solves its situation once it has gone eq 10's distance *and* the robot is
+    again as clear as at SB (front >= 2 W, left >= X1, right >= X2: the state eq 10 is derived
+    from), or has gone ``solve_cap`` times eq 10's distance. False (P1: eq 10's distance alone):
+    a situation often counts as solved mid-turn, yet measured on the complex maze (issue #15)
+    true needs more GA generations (91.9 vs 78.1 to escape), though less simulated time"""
     solve_cap: float = 2.0
     """with ``solve_clear``: a trial this many times eq 10's distance long solves anyway"""
     give_up_after: int = 30
