@@ -558,8 +558,10 @@ def _version() -> str:
 
 def _user_errors() -> tuple[type[BaseException], ...]:
     from .config import ConfigError
+    from .runs import CheckpointError
 
-    return (UserError, ConfigError, FileNotFoundError, NotADirectoryError, IsADirectoryError, PermissionError)
+    return (UserError, ConfigError, CheckpointError, FileNotFoundError, NotADirectoryError, IsADirectoryError,
+            PermissionError)
 
 
 def main(argv: list[str] | None = None) -> int:

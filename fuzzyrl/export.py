@@ -541,9 +541,16 @@ def to_torchscript(policy: nn.Module, path: str | Path | None = None, example=No
 def load_torchscript(path: str | Path, map_location: str | torch.device = "cpu"):
     """Load a program saved by :func:`to_torchscript` (TorchScript's own loader: it rebuilds only
     TorchScript types and tensors, never arbitrary Python objects)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"TorchScript program not found: {path}")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return torch.jit.load(str(path), map_location=map_location)
+        try:
+            return torch.jit.load(str(path), map_location=map_location)
+        except RuntimeError as err:  # not a TorchScript archive (e.g. a plain torch.save or pickle file)
+            first = " ".join(str(err).strip().splitlines()[0].split())[:200]
+            raise ExportError(f"{path}: not a TorchScript program ({first})") from None
 
 
 class _Exported(nn.Module):

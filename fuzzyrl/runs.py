@@ -25,9 +25,11 @@ from __future__ import annotations
 import csv
 import io
 import os
+import pickle
 import sys
 import tempfile
 import time
+import zipfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -40,6 +42,7 @@ __all__ = [
     "atomic_write_text",
     "save_checkpoint",
     "load_checkpoint",
+    "CheckpointError",
     "MetricsWriter",
 ]
 
@@ -107,12 +110,25 @@ def save_checkpoint(path: str | Path, state: Mapping[str, Any]) -> Path:
     return atomic_write_bytes(path, buffer.getvalue())
 
 
+class CheckpointError(ValueError):
+    """A file that is not a checkpoint :func:`load_checkpoint` may load (nothing in it ran)."""
+
+
 def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
-    """Load a checkpoint written by :func:`save_checkpoint` (``weights_only=True``)."""
+    """Load a checkpoint written by :func:`save_checkpoint` (``weights_only=True``: tensors and
+    plain data only; a file holding anything else is refused with :class:`CheckpointError`, and
+    nothing from it runs)."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint not found: {path}")
-    return torch.load(path, map_location=map_location, weights_only=True)
+    try:
+        return torch.load(path, map_location=map_location, weights_only=True)
+    except (pickle.UnpicklingError, RuntimeError, EOFError, zipfile.BadZipFile) as err:
+        text = str(err)
+        why = text.split("WeightsUnpickler error:", 1)[-1] if "WeightsUnpickler error:" in text else text
+        why = " ".join(why.split())[:200] or type(err).__name__
+        raise CheckpointError(f"{path}: refused: not a checkpoint of tensors and plain data (nothing from it ran; "
+                              f"torch.load with weights_only=True says: {why})") from None
 
 
 class MetricsWriter:

@@ -155,3 +155,17 @@ def test_interpolation_never_reads_the_environment(tmp_path, monkeypatch):
 def test_warmup_builds_every_kernel():
     out = run("warmup").stdout
     assert out.count(": ok") == 8, out
+
+
+def test_export_of_a_run_with_a_broken_checkpoint_is_one_line(tmp_path):
+    from fuzzyrl.config import config_to_yaml
+    from fuzzyrl.trainers import ensemble_tbf
+
+    run_dir = tmp_path / "run"
+    (run_dir / "checkpoints").mkdir(parents=True)
+    (run_dir / "config.yaml").write_text(config_to_yaml(ensemble_tbf.Config(runs=2)))
+    (run_dir / "trainer.txt").write_text("ensemble_tbf\n")
+    (run_dir / "checkpoints" / "last.pt").write_bytes(b"not a checkpoint")
+    proc = run("export", str(run_dir), check=False)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr[-500:]
+    assert "last.pt: refused: not a checkpoint of tensors and plain data" in proc.stderr
