@@ -165,8 +165,8 @@ class FuzzyController(nn.Module):
         )
         universe = torch.tensor([v.range if v.range is not None else (0.0, 0.0) for v in outputs], dtype=dtype)
         if not bool(torch.isfinite(universe).all()):
-            bad = [v.name for v, u in zip(outputs, universe) if not bool(torch.isfinite(u).all())]
-            raise ValueError(f"output {bad[0]!r}: range {outputs[0].range} is not finite in {dtype}")
+            bad = next(v for v, u in zip(outputs, universe) if not bool(torch.isfinite(u).all()))
+            raise ValueError(f"output {bad.name!r}: range {bad.range} is not finite in {dtype}")
         self.register_buffer("universe", universe)
         self.register_buffer("antecedents", rules.antecedents.clone())
         self.register_buffer("rule_weights", rules.weights.to(dtype).clone())
