@@ -203,3 +203,29 @@ def test_p3_world_nan_commands_cannot_poison_the_state():
     for name in ("pose", "ball", "head", "head_cmd"):
         assert torch.isfinite(getattr(w, name)).all(), name
         assert torch.equal(getattr(w, name), getattr(ref, name)), name
+
+
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        ({"robot_pose": [[float("nan"), 0.0, 0.0]]}, r"robot_pose: row 0 \[nan, 0.0, 0.0\] must be finite on the field"),
+        ({"robot_pose": [[140.0, 0.0, 0.0]]}, r"robot_pose: row 0 .* on the field \(\|x\| <= 1.7, \|y\| <= 1 m\)"),
+        ({"ball_pos": [[0.0, float("inf")]]}, r"ball_pos: row 0 \[0.0, inf\] must be finite"),
+        ({"ball_vel": [[float("nan"), 0.0]]}, r"ball_vel: row 0 \[nan, 0.0\] must be finite$"),
+        ({"robot_pose": [[0.0, 0.0]]}, r"robot_pose: expected shape \[rows, 3\], got \(1, 2\)"),
+    ],
+)
+def test_soccer_teleports_refuse_non_finite_or_off_field_values(kw, match):
+    import torch
+
+    from fuzzyrl.envs.legged import SoccerSim
+
+    sim = SoccerSim(num_fields=1)
+    sim.reset()
+    before = sim.get_state()
+    with pytest.raises(ValueError, match=match):
+        sim.set_state(**{k: torch.tensor(v) for k, v in kw.items()})
+    after = sim.get_state()
+    assert all(torch.equal(before[k], after[k]) for k in before), "a refused teleport must change nothing"
+    with pytest.raises(ValueError, match=r"jitter: nan must be a finite number >= 0"):
+        sim.reset(jitter=float("nan"))

@@ -20,6 +20,7 @@ reset by mask; the env adapters reset it.
 from __future__ import annotations
 
 import copy
+import math
 import os
 from collections.abc import Sequence
 
@@ -197,6 +198,9 @@ class SoccerSim:
         independent of the batch size. The local map is cleared and the robot looks once.
         A field resets as a whole: every robot of a field in the mask is reset.
         """
+        for name, value in (("jitter", jitter), ("heading_jitter", heading_jitter)):
+            if not (math.isfinite(float(value)) and float(value) >= 0):
+                raise ValueError(f"{name}: {value} must be a finite number >= 0 (m, rad)")
         key = (start if isinstance(start, (str, Start)) else tuple(start), float(jitter), float(heading_jitter))
         cached = self._boxes_cache.get(key)
         if cached is None:
@@ -281,6 +285,9 @@ class SoccerSim:
     ) -> None:
         """Teleport robots and balls of the masked fields, then let the robots look once.
 
+        Positions must be finite and on the field (inside its walls or a goal box; x along the
+        field, 0 at the centre), velocities finite: anything else is refused with a ``ValueError`` naming the row.
+
         Args:
             robot_pose: [N, 3] (x, y, theta) for every robot, or [M, 3] for the M masked robots.
             ball_pos: [F, 2] for every field, or [Mf, 2] for the masked fields; the ball's
@@ -290,6 +297,10 @@ class SoccerSim:
             clear_map: forget the local maps of the affected robots (a teleported robot's memory
                 is wrong); False keeps them (then the records are stale until seen again).
         """
+        for name, value, cols in (("robot_pose", robot_pose, 3), ("ball_pos", ball_pos, 2), ("ball_vel", ball_vel, 2)):
+            if value is not None:
+                _check_rows(name, torch.as_tensor(value, dtype=torch.float32), cols,
+                            None if name == "ball_vel" else self.config.field)
         st = self.state
         fm = self._field_mask(mask).to(torch.bool).clone()
         rm = fm.repeat_interleave(self.robots_per_field)
@@ -374,6 +385,21 @@ class SoccerSim:
     def truncated(self) -> torch.Tensor:
         """[N] bool: the episode limit ``config.max_steps`` was reached without a goal."""
         return (self.state.t >= self.config.max_steps) & ~self.terminated()
+
+
+def _check_rows(name: str, value: torch.Tensor, cols: int, field=None) -> None:
+    """``value [M, cols]`` finite, and (with ``field``) its x, y inside the field's walls."""
+    if value.dim() != 2 or value.shape[1] != cols:
+        raise ValueError(f"{name}: expected shape [rows, {cols}], got {tuple(value.shape)}")
+    bad = ~torch.isfinite(value).all(1)
+    if field is not None:
+        hl, hw = field.length / 2 + field.goal_depth, field.width / 2  # a ball may be in a goal box
+        bad |= (value[:, 0].abs() > hl) | (value[:, 1].abs() > hw)
+    if bool(bad.any()):
+        i = int(torch.nonzero(bad)[0])
+        where = (f" on the field (|x| <= {field.length / 2 + field.goal_depth:g}, |y| <= {field.width / 2:g} m)"
+                 if field is not None else "")
+        raise ValueError(f"{name}: row {i} {value[i].tolist()} must be finite{where}")
 
 
 def _masked_set(dst: torch.Tensor, mask: torch.Tensor, value: torch.Tensor) -> None:

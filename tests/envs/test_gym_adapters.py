@@ -127,3 +127,4 @@ def test_probing_for_gymnasium_does_not_use_up_the_hook():
         "assert 'fuzzyrl/Wheeled-v0' in gymnasium.registry\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
