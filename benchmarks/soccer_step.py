@@ -111,7 +111,7 @@ def bench_size(N: int, args, device: torch.device) -> dict:
     if "envstep" in impls:
         from torchrl.envs.utils import step_mdp
 
-        env = SoccerEnv(cfg, num_fields=N, device=device, start="random")
+        env = SoccerEnv(cfg, num_envs=N, device=device, start="random")
         holder = {"td": env.reset()}
 
         def envstep():
@@ -119,7 +119,7 @@ def bench_size(N: int, args, device: torch.device) -> dict:
 
         row["envstep"] = _timeit(envstep, device, args.budget, args.repeats)
     if "rollout" in impls:
-        env = SoccerEnv(cfg, num_fields=N, device=device, start="random")
+        env = SoccerEnv(cfg, num_envs=N, device=device, start="random")
         # a rollout keeps every step (root and next): about 400 bytes per robot-step
         T = int(max(2, min(args.rollout_steps, args.rollout_max_bytes // (400 * N))))
         env.rollout(2, break_when_any_done=False)

@@ -196,7 +196,7 @@ def warmup(devices: tuple[str, ...] = ("cpu",), progress: Callable[[str], None] 
         def soccer(level: str, device=device):
             from fuzzyrl.envs.legged.env import SoccerEnv
 
-            env = SoccerEnv(num_fields=2, level=level, device=device)
+            env = SoccerEnv(num_envs=2, level=level, device=device)
             env.rollout(2)
 
         def fuzzy_kernel(device=device):

@@ -183,7 +183,7 @@ def make_env(config: Config, num_envs: int, seed: int):
     from fuzzyrl.envs import SoccerEnv
     from fuzzyrl.envs.legged.config import SoccerConfig
 
-    env = SoccerEnv(SoccerConfig(max_steps=config.episode_steps), num_fields=num_envs, level="primitive",
+    env = SoccerEnv(SoccerConfig(max_steps=config.episode_steps), num_envs=num_envs, level="primitive",
                     seed=seed, device=config.device)
     return TransformedEnv(env, FlattenObservation(-2, -1, in_keys=["local_map"])).append_transform(RewardSum())
 

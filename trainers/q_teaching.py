@@ -157,8 +157,9 @@ def validate(config: Config) -> None:
 def make_env(config: Config, starts: list[str]):
     from fuzzyrl.envs import SoccerEnv
 
-    return SoccerEnv(config.world(), num_fields=len(starts), level="behaviour", start=starts, monitor=True,
-                     device=config.device)
+    world = config.world()
+    return SoccerEnv(world, num_envs=len(starts) * world.robots_per_field, level="behaviour", start=starts,
+                     monitor=True, device=config.device)
 
 
 class FieldTable(nn.Module):

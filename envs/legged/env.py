@@ -1,7 +1,7 @@
 """TorchRL environment over the legged soccer simulator (P0, P2, P3).
 
 >>> from fuzzyrl.envs import SoccerEnv
->>> env = SoccerEnv(num_fields=64, level="behaviour", start="play1")
+>>> env = SoccerEnv(num_envs=64, level="behaviour", start="play1")
 >>> td = env.rollout(10, break_when_any_done=False)
 >>> td["next", "feature_state"].shape, td["next", "steps"].shape  # steps: primitive steps taken
 (torch.Size([64, 10]), torch.Size([64, 10, 1]))
@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 
 import torch
@@ -25,11 +26,26 @@ from .spaces import LEVELS, ObservationKey, num_actions, observation_keys, obser
 __all__ = ["SoccerEnv"]
 
 
+def _fields(num_envs: int | None, num_fields: int | None, robots_per_field: int) -> int:
+    """Fields for ``num_envs`` robots (or the deprecated ``num_fields``; default one field)."""
+    if num_fields is not None:
+        if num_envs is not None:
+            raise ValueError("give num_envs (robots) or the deprecated num_fields, not both")
+        warnings.warn("SoccerEnv(num_fields=F) is deprecated: pass num_envs=F * robots_per_field (robots)",
+                      FutureWarning, stacklevel=3)
+        return int(num_fields)
+    if num_envs is None:
+        return 1
+    if int(num_envs) < 1 or int(num_envs) % robots_per_field:
+        raise ValueError(f"num_envs: {num_envs} must be a positive multiple of robots_per_field={robots_per_field}")
+    return int(num_envs) // robots_per_field
+
+
 class SoccerEnv(EnvBase):
     """Batched legged-robot soccer (RoboCup legged league, Aibo-like quadrupeds) as a TorchRL env.
 
-    **Description.** ``num_fields`` independent fields step together (batch size N = fields x
-    robots per field). A robot walks by discrete commands from a step table with Gaussian
+    **Description.** ``num_envs`` robots step together (batch size N), on ``num_envs /
+    config.robots_per_field`` independent fields. A robot walks by discrete commands from a step table with Gaussian
     noise and a one-step delay, pushes and kicks a rolling ball, and perceives the world only
     through its head camera as a local map B(θ, d, s, CV) per object (P0 §2.2).
 
@@ -66,7 +82,9 @@ class SoccerEnv(EnvBase):
 
     Args:
         config: the world (default :class:`SoccerConfig`, P0's 3 m x 2 m field).
-        num_fields: number of fields F.
+        num_envs: number of robots N (a multiple of ``config.robots_per_field``), as in
+            :class:`~fuzzyrl.envs.legged.gym.SoccerVectorEnv` and ``WheeledEnv``.
+        num_fields: deprecated: the number of fields F (``num_envs = F x robots_per_field``).
         level: ``"primitive"`` or ``"behaviour"``.
         start: start box name(s) used by resets.
         behaviours: behaviour names of the behaviour-level action set.
@@ -83,7 +101,8 @@ class SoccerEnv(EnvBase):
         self,
         config: SoccerConfig | None = None,
         *,
-        num_fields: int = 1,
+        num_envs: int | None = None,
+        num_fields: int | None = None,
         level: str = "primitive",
         start: str | Start | Sequence[str | Start] = "random",
         behaviours: Sequence[str] = P2_BEHAVIOURS,
@@ -96,6 +115,7 @@ class SoccerEnv(EnvBase):
         if level not in LEVELS:
             raise ValueError(f"level: {level!r} is not one of {', '.join(LEVELS)}")
         config = config if config is not None else SoccerConfig()
+        num_fields = _fields(num_envs, num_fields, config.robots_per_field)
         sim = SoccerSim(config, num_fields=num_fields, device=device, behaviour=behaviour_config)
         if seed is not None:  # the caller's config is left as it is
             sim.set_seed(int(seed) % 2**31)

@@ -128,3 +128,18 @@ def test_probing_for_gymnasium_does_not_use_up_the_hook():
     )
     subprocess.run([sys.executable, "-c", code], check=True)
 
+
+
+def test_soccer_env_takes_num_envs_and_the_old_num_fields_with_a_warning():
+    from fuzzyrl.envs.legged import SoccerEnv
+    from fuzzyrl.envs.legged.config import SoccerConfig
+
+    assert SoccerEnv(num_envs=4).batch_size == (4,)
+    two = SoccerConfig(robots_per_field=2)
+    assert SoccerEnv(two, num_envs=6).sim.num_fields == 3
+    with pytest.warns(FutureWarning, match="num_fields=F\\) is deprecated"):
+        assert SoccerEnv(num_fields=3).batch_size == (3,)
+    with pytest.raises(ValueError, match="num_envs: 5 must be a positive multiple of robots_per_field=2"):
+        SoccerEnv(two, num_envs=5)
+    with pytest.raises(ValueError, match="not both"):
+        SoccerEnv(num_envs=2, num_fields=2)

@@ -35,7 +35,7 @@ def test_check_env_specs(level, monitor):
 
     from fuzzyrl.envs import SoccerEnv
 
-    env = SoccerEnv(p2_config(), num_fields=4, level=level, start="play2", monitor=monitor)
+    env = SoccerEnv(p2_config(), num_envs=4, level=level, start="play2", monitor=monitor)
     check_env_specs(env)
     td = env.rollout(7, break_when_any_done=False)
     assert td["next", "local_map"].shape == (4, 7, 9, 4)
@@ -51,7 +51,7 @@ def test_check_env_specs(level, monitor):
 def test_partial_reset_only_touches_the_masked_fields():
     from fuzzyrl.envs import SoccerEnv
 
-    env = SoccerEnv(p0_config(), num_fields=6, start="random")
+    env = SoccerEnv(p0_config(), num_envs=6, start="random")
     td = env.reset()
     for _ in range(5):
         td = env.step(td.set("action", env.action_spec.rand()))["next"]
@@ -72,7 +72,7 @@ def test_rollouts_are_deterministic_and_seeded():
     from fuzzyrl.envs import SoccerEnv
 
     def roll(seed):
-        env = SoccerEnv(p0_config(), num_fields=8, seed=seed)
+        env = SoccerEnv(p0_config(), num_envs=8, seed=seed)
         torch.manual_seed(0)  # TorchRL's random actions
         return env.rollout(40, break_when_any_done=False)
 
@@ -268,8 +268,8 @@ def test_cuda_env_specs():
 
     from fuzzyrl.envs import SoccerEnv
 
-    check_env_specs(SoccerEnv(num_fields=8, device="cuda"))
-    check_env_specs(SoccerEnv(num_fields=8, device="cuda", level="behaviour"))
+    check_env_specs(SoccerEnv(num_envs=8, device="cuda"))
+    check_env_specs(SoccerEnv(num_envs=8, device="cuda", level="behaviour"))
 
 
 def test_two_robots_per_field_play_one_against_one():
@@ -278,7 +278,7 @@ def test_two_robots_per_field_play_one_against_one():
     from fuzzyrl.envs import SoccerEnv
     from fuzzyrl.envs.legged import AttackerFSM
 
-    check_env_specs(SoccerEnv(p2_config(robots_per_field=2), num_fields=3))
+    check_env_specs(SoccerEnv(p2_config(robots_per_field=2), num_envs=6))
     sim = SoccerSim(p2_config(robots_per_field=2), num_fields=32, attack=[1, -1] * 32)
     sim.reset(start="random")
     out = AttackerFSM(sim).run(max_steps=2000)
