@@ -36,8 +36,9 @@ PATH_KEYS = ("maps", "eval_maps")
 """keys holding map names or files (a relative file is found beside the preset)"""
 EXTEND_KEYS = ("steps",)
 """budget keys ``fuzzyrl train --resume RUN --extend`` may raise"""
-LEARNER_BYTES = 1 << 20
-"""memory estimate per learner [bytes] (rule bases, STM, LTM, simulator; measured about 0.5 MB)"""
+LEARNER_BYTES = 3 << 20
+"""memory estimate per learner [bytes] (rule bases, STM, LTM, simulator: about 0.5 MB, plus about
+2.3 MB of long-term memory since its chunks keep every changed rule, up to all 45)"""
 ROBOT_BYTES = 64 << 10
 """memory estimate per evaluation robot [bytes] (simulator state, controller)"""
 

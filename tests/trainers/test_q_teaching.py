@@ -154,7 +154,7 @@ def test_cli_train_then_eval_export(tmp_path):
     from fuzzyrl.trainers.q_teaching import evaluate, export
 
     env = dict(os.environ, MPLBACKEND="Agg", OMP_NUM_THREADS="1")
-    p = subprocess.run([sys.executable, "-m", "fuzzyrl.cli", "train", "p2_one_step", *TINY[:4], "learners=2",
+    p = subprocess.run([sys.executable, "-m", "fuzzyrl.cli", "train", "p2_one_step", "learners=2", *TINY[1:4],
                         "plots=true", "--runs", str(tmp_path)], cwd=ROOT, env=env, capture_output=True, text=True,
                        timeout=600)
     assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-2000:]
