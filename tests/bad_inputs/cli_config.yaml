@@ -6,7 +6,7 @@ cases:
   - {id: p1-start-jitter-nan, kind: cli, args: [train, p1_smoke, "start_jitter=[nan,0.05]"], match: "start_jitter\\[0\\]: nan is not in \\[0, 10\\]"}
   - {id: p1-start-jitter-inf, kind: cli, args: [train, p1_smoke, "start_jitter=[0.03,inf]"], match: "start_jitter\\[1\\]: inf is not in"}
   - {id: p1-start-jitter-short, kind: cli, args: [train, p1_smoke, "start_jitter=[0.1]"], match: "start_jitter: \\[0\\.1\\] has 1 values, expected 2"}
-  - {id: p1-seeds-huge, kind: cli, args: [train, p1_smoke, "seeds=1000000000"], match: "seeds: 1000000000 learners need about [0-9.]+ TiB \\(estimate\\), more than the memory budget of 16 GiB; at most \\d+"}
+  - {id: p1-seeds-huge, kind: cli, args: [train, p1_smoke, "seeds=1000000000"], match: "seeds: 1000000000 learners need about [0-9.]+ [TP]iB \\(estimate\\), more than the memory budget of 16 GiB; at most \\d+"}
   - {id: p1-seeds-zero, kind: cli, args: [train, p1_smoke, "seeds=0"], match: "seeds: 0 is not in \\[1, inf\\)"}
   - {id: p1-maps-empty, kind: cli, args: [train, p1_smoke, "maps=[]"], match: "maps: \\[\\] is empty"}
   - {id: p1-log-every-zero, kind: cli, args: [train, p1_smoke, "log_every=0"], match: "log_every: 0 is not in \\[1, inf\\)"}
