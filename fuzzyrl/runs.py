@@ -7,6 +7,8 @@ A training run owns one directory ``runs/<name>-<YYYYmmdd-HHMMSS>/``::
     checkpoints/       last.pt (and any named ones), loaded with ``weights_only=True``
     plots/             PNG figures
     policy/            exported policies (TorchScript, torch.export, FLL)
+    logs/              a TorchRL logger's files, with a trainer's ``logger`` key other than none
+                       (``logs/<trainer>/scalars/<column>.csv`` for csv; :mod:`fuzzyrl.loggers`)
 
 Every file is written atomically: to a temporary name in the same directory, flushed, then
 ``os.replace``d over the target, so a crash mid-write never destroys what was already on disk.
@@ -17,7 +19,8 @@ New files get the mode ordinary ``open`` would give them (0644 under the usual u
 
 Resume: a trainer that finds a checkpoint truncates ``metrics.csv`` to the checkpoint's step
 (:meth:`MetricsWriter.truncate`); one that finds none starts it afresh (:meth:`MetricsWriter.reset`),
-so rows a killed run wrote after its last checkpoint are never duplicated.
+so rows a killed run wrote after its last checkpoint are never duplicated; a TorchRL ``csv``
+logger's scalar files are rebuilt from the rows kept (:mod:`fuzzyrl.loggers`).
 """
 
 from __future__ import annotations
@@ -136,10 +139,16 @@ class MetricsWriter:
 
     Rows are flushed as they are written; on resume the file is reopened in append mode and the
     header is kept. A row with a key not in the header is an error (columns never shift).
+
+    ``logger``: a :class:`fuzzyrl.loggers.MetricsLogger` that gets every row too (its numeric
+    cells as TorchRL scalars at the row's step); ``metrics.csv`` stays the source of truth:
+    :meth:`truncate` and :meth:`reset` bring the logger's files in line with it (exactly for
+    ``csv``; see :mod:`fuzzyrl.loggers` for the others).
     """
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path, logger: Any = None):
         self.path = Path(path)
+        self.logger = logger
         self._fields: list[str] | None = None
         if self.path.is_file() and self.path.stat().st_size > 0:
             with self.path.open(newline="") as fh:
@@ -160,23 +169,30 @@ class MetricsWriter:
             if new:
                 writer.writeheader()
             writer.writerow(row)
+        if self.logger is not None:  # the cells as metrics.csv holds them (what a rebuild reads back)
+            self.logger.log_row({k: "" if v is None else str(v) for k, v in row.items()})
 
     def truncate(self, keep) -> None:
-        """Keep only the rows for which ``keep(row)`` is true (atomically; used on resume)."""
+        """Keep only the rows for which ``keep(row)`` is true (atomically; used on resume); the
+        logger's csv scalars are rebuilt from the rows kept."""
         rows = [r for r in self.read() if keep(r)]
-        if self._fields is None:
-            return
-        buf = io.StringIO()
-        writer = csv.DictWriter(buf, fieldnames=self._fields)
-        writer.writeheader()
-        writer.writerows(rows)
-        atomic_write_text(self.path, buf.getvalue())
+        if self._fields is not None:
+            buf = io.StringIO()
+            writer = csv.DictWriter(buf, fieldnames=self._fields)
+            writer.writeheader()
+            writer.writerows(rows)
+            atomic_write_text(self.path, buf.getvalue())
+        if self.logger is not None:
+            self.logger.rewrite(rows)
 
     def reset(self) -> None:
-        """Remove every row and the header (a resumed run with no checkpoint starts afresh)."""
+        """Remove every row and the header (a resumed run with no checkpoint starts afresh), and
+        what the logger wrote."""
         if self.path.is_file():
             self.path.unlink()
         self._fields = None
+        if self.logger is not None:
+            self.logger.clear()
 
     def read(self) -> list[dict[str, str]]:
         """All rows written so far, as dicts of strings."""
@@ -184,6 +200,11 @@ class MetricsWriter:
             return []
         with self.path.open(newline="") as fh:
             return list(csv.DictReader(fh))
+
+    def close(self) -> None:
+        """Close the logger's files (``metrics.csv`` is closed after every row)."""
+        if self.logger is not None:
+            self.logger.close()
 
 
 class RunDir:
@@ -216,7 +237,8 @@ class RunDir:
     def remove_temporaries(self) -> list[Path]:
         """Delete the ``.<name>.<random>.tmp`` files a killed writer left (returns them)."""
         gone = []
-        for d in (self.path, self.path / "checkpoints", self.path / "policy", self.path / "plots"):
+        logs = [d for d in self.logs_path.rglob("*") if d.is_dir()] if self.logs_path.is_dir() else []
+        for d in (self.path, self.path / "checkpoints", self.path / "policy", self.path / "plots", *logs):
             if d.is_dir():
                 for p in d.glob(f".*{TMP_SUFFIX}"):
                     if p.is_file():
@@ -245,8 +267,20 @@ class RunDir:
         p.parent.mkdir(parents=True, exist_ok=True)
         return p
 
-    def metrics(self) -> MetricsWriter:
-        return MetricsWriter(self.metrics_path)
+    @property
+    def logs_path(self) -> Path:
+        return self.path / "logs"
+
+    def metrics(self, logger: str = "none", exp_name: str = "metrics", **mirror: Any) -> MetricsWriter:
+        """The run's :class:`MetricsWriter`; ``logger`` (a trainer's ``logger`` key, one of
+        :data:`fuzzyrl.loggers.LOGGERS`) other than ``none`` mirrors its rows to that TorchRL
+        logger under ``logs/<exp_name>/``; ``mirror``: ``step``, ``group``, ``skip`` of
+        :class:`fuzzyrl.loggers.MetricsLogger`."""
+        if logger == "none":
+            return MetricsWriter(self.metrics_path)
+        from .loggers import MetricsLogger
+
+        return MetricsWriter(self.metrics_path, logger=MetricsLogger(logger, self.logs_path, exp_name, **mirror))
 
     def __repr__(self) -> str:
         return f"RunDir({str(self.path)!r})"

@@ -44,9 +44,10 @@ from fuzzyrl.algorithms.dogged import (
     arbitrate,
     confidences,
 )
-from fuzzyrl.config import ConfigError, check_memory, check_range
+from fuzzyrl.config import ConfigError, check_choice, check_memory, check_range
 from fuzzyrl.envs.legged.p3_tasks import P3Task, P3TaskConfig
 from fuzzyrl.envs.legged.p3_world import P3World, P3WorldConfig
+from fuzzyrl.loggers import LOGGERS, check_logger
 from fuzzyrl.runs import RunDir, atomic_write_text, load_checkpoint, save_checkpoint
 
 PAPER = {  # what P3 reports (qualitative; fig 6's axes are not legible in the text we have)
@@ -82,6 +83,9 @@ class Config:
     """trap only: instead of a schedule, demonstrate whole episodes and evaluate after these counts"""
     log_every: int = 150
     """steps between metrics rows"""
+    logger: str = "none"
+    """TorchRL logger that mirrors metrics.csv (fuzzyrl.loggers): 'none', 'csv' (logs/dogged/scalars/,
+    exact on resume; the trap curve's step is its demonstration count), 'tensorboard', 'wandb' or 'mlflow'"""
     checkpoint_every: int = 900
     """steps between session checkpoints (resumable; scheduled presence only)"""
     plots: bool = True
@@ -97,6 +101,7 @@ class Config:
         check_range("session_steps", self.session_steps, 1, 10**8)
         check_range("eval_episodes", self.eval_episodes, 1, 10000)
         check_range("log_every", self.log_every, 1)
+        check_choice("logger", self.logger, LOGGERS)
         check_range("checkpoint_every", self.checkpoint_every, 1)
         check_range("seed", self.seed, 0, 2**31 - 1)
         check_range("threads", self.threads, 1, 1024)
@@ -114,7 +119,9 @@ RUN_BYTES = 8 << 20
 
 
 def validate(config: Config) -> None:
-    """The runs and the session's records fit :data:`fuzzyrl.config.MEMORY_BUDGET_BYTES`."""
+    """The runs and the session's records fit :data:`fuzzyrl.config.MEMORY_BUDGET_BYTES`, and the
+    logger's package is installed."""
+    check_logger("logger", config.logger)
     check_memory("runs", config.runs, RUN_BYTES, fixed_bytes=config.session_steps * 16, what="runs")
     check_memory("session_steps", config.session_steps, 16 + 8 * min(config.runs, 8), fixed_bytes=config.runs * RUN_BYTES,
                  what="steps")
@@ -163,6 +170,7 @@ def train(config: Config, run: RunDir) -> dict:
     strip_req = torch.zeros(config.session_steps, min(P, 8), dtype=torch.bool)
     start, elapsed = 0, 0.0
     ck = run.checkpoint_path("session")
+    metrics = run.metrics(logger=config.logger, exp_name="dogged")
     if ck.is_file() and not keys:  # resume: the session's state at its last checkpoint
         state = load_checkpoint(ck, map_location=config.device)
         start, elapsed = state["step"], state["wall_s"]
@@ -174,11 +182,10 @@ def train(config: Config, run: RunDir) -> dict:
         counts, requests, episodes, successes = (state[k] for k in ("counts", "requests", "episodes", "successes"))
         strip, strip_req = state["strip"], state["strip_req"]
         teach_curve = list(zip(state["curve_minutes"], state["curve_used"].unbind(0)))
-        run.metrics().truncate(lambda row: int(row["step"]) <= start)
+        metrics.truncate(lambda row: int(row["step"]) <= start)
         print(f"resumed from step {start}")
     else:  # a fresh start (also after a kill before the first checkpoint)
-        run.metrics().reset()
-    metrics = run.metrics()
+        metrics.reset()
     dt = config.world.dt
     t0 = time.time() - elapsed
     bar = tqdm(range(start, config.session_steps), desc=f"P3 {config.task.name}", unit="step", mininterval=2.0,
@@ -224,6 +231,7 @@ def train(config: Config, run: RunDir) -> dict:
         if keys and pres.quit:
             break
     bar.close()
+    metrics.close()
     if keys:
         pres.close()
     steps = t + 1
@@ -257,8 +265,8 @@ def train_trap_curve(config: Config, run: RunDir, task, dl: DoggedLearning) -> d
     P, T = config.runs, config.task.max_steps
     present = torch.ones(P, dtype=torch.bool)
     curve, k = [], 0
-    run.metrics().reset()  # no checkpoint before the end: a resumed run starts again
-    metrics = run.metrics()
+    metrics = run.metrics(logger=config.logger, exp_name="dogged", step="demos")
+    metrics.reset()  # no checkpoint before the end: a resumed run starts again
     t0 = time.time()
     for target in config.eval_after_demos:
         while k < target:
@@ -275,6 +283,7 @@ def train_trap_curve(config: Config, run: RunDir, task, dl: DoggedLearning) -> d
         dl.frozen = False
         curve.append({"demos": k, **ev})
         metrics.write(dict(demos=k, success=ev["success"]["mean"], stored=float(dl.learner.count.double().mean())))
+    metrics.close()
     ev_t = evaluate(config, dl, learner=False)
     need = [next((c["demos"] for c in curve if c["per_run_success"][i] >= 1.0), None) for i in range(P)]
     summary = {
