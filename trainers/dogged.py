@@ -54,6 +54,7 @@ PAPER = {  # what P3 reports (qualitative; fig 6's axes are not legible in the t
     "approach": "learned with interactive correction; the learned output is smoother than the teacher's",
     "trap": "learned from only a few examples (one training session)",
     "acquire": "fails unless the Seeking/Trapping state is exposed in inputs and outputs; learned with it",
+    "walk": "learned from the open-loop gait teacher; the learned output is smoother and better captures the walk",
 }
 
 
@@ -148,7 +149,7 @@ def roughness(actions: torch.Tensor, alive: torch.Tensor) -> torch.Tensor:
 
 def smooth_dims(task) -> int:
     """Outputs whose smoothness is measured: the motion outputs (not the indicator or state)."""
-    return {"approach": 4, "trap": 3, "acquire": 5}[task.config.name]
+    return {"approach": 4, "trap": 3, "acquire": 5, "walk": 12}[task.config.name]
 
 
 # ---------------------------------------------------------------------------------- train
@@ -337,7 +338,8 @@ def evaluate(config: Config, dl: DoggedLearning, *, learner: bool) -> dict:
             break
     rough = roughness(acts[: t + 1], alive_t[: t + 1])
     per_run = success.view(P, M).double().mean(1)
-    return {"who": "learner" if learner else "teacher", "episodes": N,
+    extra = {"tracking": _stats(task.world.tracking().tolist())} if config.task.name == "walk" else {}
+    return {**extra, "who": "learner" if learner else "teacher", "episodes": N,
             "success": _stats(per_run.tolist()), "success_rate": float(success.double().mean()),
             "steps_to_success": _stats(length[success].double().tolist()),
             "roughness": _stats(rough[~rough.isnan()].tolist()),
@@ -381,6 +383,8 @@ def results_table(config: Config, s: dict) -> str:
               f"| learner success (alone, {config.eval_episodes} episodes per run) | {_fmt(el['success'])} |",
               f"| teacher success (same starts) | {_fmt(et['success'])} |",
               f"| roughness, learner / teacher | {_fmt(el['roughness'], 5)} / {_fmt(et['roughness'], 5)} |",
+              *([f"| walk tracking error, learner / teacher | {_fmt(el['tracking'], 3)} / {_fmt(et['tracking'], 3)} |"]
+                if "tracking" in el else []),
               f"| eval control learner / default | {el['control_fractions']['learner']:.2f} / {el['control_fractions']['default']:.2f} |"]
     return "\n".join(lines) + "\n"
 
