@@ -16,8 +16,16 @@ Action
 Observation
     One key per sensor group of the layout (P1: ``sonar [N, 7]``; P4: ``laser [N, 177]``,
     ``ring [N, 16]``, metres), then ``beacon [N, 3]`` (P1 layouts), ``bumper [N, 1]`` bool,
-    ``pose [N, 3]`` and ``odometry [N, 1]``. The table of keys, shapes, bounds, dtypes and units
-    is :mod:`~fuzzyrl.envs.wheeled.spaces`, which the Gymnasium adapter renders too.
+    ``pose [N, 3]`` and ``odometry [N, 1]``; every key is ``[N, k]`` (a trailing dimension
+    even for one value) and float32 but ``bumper``. With ``flat_observation=True`` one more key,
+    ``"observation" [N, D]`` float32, holds all of them in that order, flattened and cast
+    (``bumper`` 0.0/1.0), with a ``Bounded`` spec of the concatenated bounds; the per-key
+    outputs stay (both are written every step). :meth:`WheeledEnv.observation_columns` gives
+    each key's columns (P1: ``sonar`` 0:7, ``beacon`` 7:10, ``bumper`` 10, ``pose`` 11:14,
+    ``odometry`` 14; D = 15). Bounds: hard for ranges, angles, visibility and odometry (at most
+    ``max_steps`` steps of driving), an envelope from the env's maps for positions and the
+    beacon distance. The table of keys, shapes, bounds, dtypes and units is
+    :mod:`~fuzzyrl.envs.wheeled.spaces`, which the Gymnasium adapter renders too.
 
 Rewards, termination
     From the task (:mod:`~fuzzyrl.envs.wheeled.tasks`): :class:`MazeEscapeTask` for P1 (distance
@@ -26,16 +34,34 @@ Rewards, termination
     ``done = terminated | truncated``.
 
 Starting state
-    A start pose of the robot's map (``start="cycle"``: robot i takes start ``i % count``;
-    ``"random"``: keyed random choice per episode), optional jitter.
+    A start pose of the robot's map, chosen at each reset by ``start``: ``"random"`` (the
+    default) draws one per robot and episode, keyed on (seed, robot id, episode number), so the
+    choice does not depend on N and the same seed replays it; ``"cycle"`` gives robot i start
+    ``i % count`` every episode; ``"first"`` the first. ``jitter`` = (position, heading)
+    standard deviations (m, rad) of keyed Gaussian noise on it, default (0.05, 0.3) (see
+    :data:`~fuzzyrl.envs.wheeled.sim.ENV_JITTER`: rarely on a wall, enough to drive apart).
+    Why these defaults: with the old ones (``"cycle"``, no jitter) the 64 robots of a batch on
+    ``p1_complex`` (two start poses) were two copies of one robot as far as the start goes, so
+    a batch explored two starts and evaluation was bimodal; RL wants i.i.d. starts. The old
+    behaviour is ``start="cycle", jitter=(0, 0)``.
+
+    ``stagger=True`` (default False) also draws each robot's step counter in ``[0,
+    max_steps)`` at a full reset (one without a ``"_reset"`` mask, e.g. a collector's first),
+    keyed like the start (:func:`~fuzzyrl.envs.wheeled.sim.stagger`), so that robots that
+    survive do not all truncate at the same step (and a collector's batches do not all end
+    episodes together); later resets of done robots start at 0. Off by default because it
+    shortens each robot's first episode (returns logged for it are partial), as RSL-RL's
+    ``init_at_random_ep_len``; turn it on for long on-policy training runs.
 
 Arguments
     ``map`` (name, path, :class:`Map`, or a list for several maps), ``num_envs`` (N),
     ``preset``, ``task``, ``robot``, ``layout``, ``dt``, ``max_steps``, ``seed``, ``noise``,
-    ``start``, ``jitter``, ``map_id``, ``device``.
+    ``start``, ``jitter``, ``stagger``, ``flat_observation``, ``map_id``, ``device``.
 
 Version history
-    v0: first version.
+    v0: first version. 2026-12-22: default starts ``"random"`` with jitter (0.05, 0.3) (were
+    ``"cycle"``, no jitter); ``stagger`` and ``flat_observation``; realistic bounds (map
+    envelope, episode path length) instead of 1e6 / 1e9.
 
 >>> env = WheeledEnv("p1_complex", num_envs=8)
 >>> td = env.rollout(20, break_when_any_done=False)   # random actions, failed robots restart
@@ -54,8 +80,18 @@ from torchrl.envs import EnvBase
 
 from .maps import Map
 from .robot import RobotConfig, SensorLayout
-from .sim import WheeledSim
-from .spaces import ObservationKey, action_key, observation_keys, observe
+from .sim import ENV_JITTER, ENV_START, WheeledSim, stagger
+from .spaces import (
+    FLAT_KEY,
+    ObservationKey,
+    action_key,
+    episode_bounds,
+    flat_bounds,
+    flat_columns,
+    flatten,
+    observation_keys,
+    observe,
+)
 from .tasks import Task
 
 __all__ = ["WheeledEnv"]
@@ -92,8 +128,10 @@ class WheeledEnv(EnvBase):
         max_steps: int = 1000,
         seed: int = 0,
         noise: bool = True,
-        start: str = "cycle",
-        jitter: tuple[float, float] = (0.0, 0.0),
+        start: str = ENV_START,
+        jitter: tuple[float, float] = ENV_JITTER,
+        stagger: bool = False,
+        flat_observation: bool = False,
         map_id=None,
         cull: bool = True,
         device: str | torch.device = "cpu",
@@ -119,16 +157,28 @@ class WheeledEnv(EnvBase):
         self.task.bind(self.sim.model)
         self.max_steps = int(max_steps)
         self.jitter = tuple(float(v) for v in jitter)
+        self.stagger = bool(stagger)
+        self.flat_observation = bool(flat_observation)
         self._make_specs()
 
     # ---- specs (rendered from the table in .spaces) ----------------------------------------
     def _make_specs(self) -> None:
         N = self.batch_size[0]
         dev = self.device
-        self._keys = observation_keys(self.sim.model.layout)
-        self.observation_spec = Composite(
-            {k.key: _spec(k, N, dev) for k in self._keys}, shape=(N,), device=dev
-        )
+        box, path = episode_bounds(self.sim.model, self.max_steps)
+        self._keys = observation_keys(self.sim.model.layout, box=box, path=path)
+        specs = {k.key: _spec(k, N, dev) for k in self._keys}
+        if self.flat_observation:
+            low, high = flat_bounds(self._keys)
+            D = low.numel()
+            specs[FLAT_KEY] = Bounded(
+                low=low.to(dev).expand(N, D).clone(),
+                high=high.to(dev).expand(N, D).clone(),
+                shape=(N, D),
+                dtype=torch.float32,
+                device=dev,
+            )
+        self.observation_spec = Composite(specs, shape=(N,), device=dev)
         self.action_spec = _spec(action_key(self.sim.model.robot), N, dev)
         low, high = self.action_spec.space.low, self.action_spec.space.high
         self._action_box = (low, high, high - low)
@@ -142,7 +192,16 @@ class WheeledEnv(EnvBase):
         )
 
     def _observation(self) -> dict[str, torch.Tensor]:
-        return observe(self._keys, self.sim.state)
+        out = observe(self._keys, self.sim.state)
+        if self.flat_observation:
+            out[FLAT_KEY] = flatten(out, self._keys)
+        return out
+
+    def observation_columns(self) -> dict[str, slice]:
+        """``{key: slice}``: the columns of each observation key in ``"observation" [N, D]``
+        (``flat_observation=True``), in the table's order; e.g. ``td["observation"][:,
+        env.observation_columns()["sonar"]]`` equals ``td["sonar"]``."""
+        return flat_columns(self._keys)
 
     def rand_action(self, tensordict: TensorDictBase | None = None) -> TensorDictBase:
         """Uniform random wheel speeds within the action bounds, written to ``"action"``.
@@ -165,6 +224,8 @@ class WheeledEnv(EnvBase):
         if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict.get("_reset").reshape(self.batch_size)
         self.sim.reset(mask, jitter=self.jitter)
+        if self.stagger and mask is None:
+            stagger(self.sim.state, self.max_steps)
         N = self.batch_size[0]
         false = torch.zeros(N, 1, dtype=torch.bool, device=self.device)
         return TensorDict(

@@ -12,7 +12,12 @@
 Observations are a ``spaces.Dict`` of ``Box`` spaces with the keys, shapes, bounds and dtypes of
 :class:`~fuzzyrl.envs.wheeled.env.WheeledEnv`: both adapters render the table in
 :mod:`~fuzzyrl.envs.wheeled.spaces` (one key per sensor group, ``beacon``, ``bumper`` (bool),
-``pose``, ``odometry``). Actions are wheel speeds ``[2]`` (m/s) per sub-env. Seeding:
+``pose``, ``odometry``; with ``flat_observation=True`` also ``"observation"``, a float32
+``Box`` ``[D]`` of all of them in that order, :meth:`WheeledVectorEnv.observation_columns`).
+Starts, jitter and ``stagger`` are those of ``WheeledEnv`` (default: a keyed random start pose
+per episode, jitter (0.05 m, 0.3 rad); ``start="cycle", jitter=(0, 0)`` for the old ones); a
+reset without ``reset_mask`` is the full reset that ``stagger`` acts on.
+Actions are wheel speeds ``[2]`` (m/s) per sub-env. Seeding:
 ``reset(seed=s)`` sets every robot's noise seed to ``s`` (and robot ``i`` keys its noise on
 ``i``), so results are reproducible and independent of N. A wrongly shaped or non-finite action
 is refused with a ``ValueError`` (:func:`wheel_speeds`); finite speeds past the wheel limit are
@@ -34,8 +39,18 @@ from gymnasium.vector.utils import batch_space
 from ..registration import register_envs
 from .maps import Map
 from .robot import RobotConfig, SensorLayout
-from .sim import WheeledSim
-from .spaces import ObservationKey, action_key, observation_keys, observe
+from .sim import ENV_JITTER, ENV_START, WheeledSim, stagger
+from .spaces import (
+    FLAT_KEY,
+    ObservationKey,
+    action_key,
+    episode_bounds,
+    flat_bounds,
+    flat_columns,
+    flatten,
+    observation_keys,
+    observe,
+)
 from .tasks import Task
 
 __all__ = ["WheeledVectorEnv", "WheeledGymEnv", "wheel_speeds"]
@@ -69,8 +84,11 @@ def wheel_speeds(actions, num_envs: int, device) -> torch.Tensor:
     return torch.as_tensor(a.reshape(num_envs, 2), device=device)
 
 
-def _observation(keys: list[ObservationKey], sim: WheeledSim) -> dict[str, np.ndarray]:
-    return {name: v.cpu().numpy() for name, v in observe(keys, sim.state).items()}
+def _observation(keys: list[ObservationKey], sim: WheeledSim, flat: bool = False) -> dict[str, np.ndarray]:
+    obs = observe(keys, sim.state)
+    if flat:
+        obs[FLAT_KEY] = flatten(obs, keys)
+    return {name: v.cpu().numpy() for name, v in obs.items()}
 
 
 class WheeledVectorEnv(VectorEnv):
@@ -91,8 +109,10 @@ class WheeledVectorEnv(VectorEnv):
         max_steps: int = 1000,
         seed: int = 0,
         noise: bool = True,
-        start: str = "cycle",
-        jitter: tuple[float, float] = (0.0, 0.0),
+        start: str = ENV_START,
+        jitter: tuple[float, float] = ENV_JITTER,
+        stagger: bool = False,
+        flat_observation: bool = False,
         map_id=None,
         device: str | torch.device = "cpu",
     ):
@@ -113,14 +133,25 @@ class WheeledVectorEnv(VectorEnv):
         self.task.bind(self.sim.model)
         self.max_steps = int(max_steps)
         self.jitter = jitter
+        self.stagger = bool(stagger)
+        self.flat_observation = bool(flat_observation)
         self.num_envs = int(num_envs)
-        self._keys = observation_keys(self.sim.model.layout)
-        self.single_observation_space = spaces.Dict({k.key: _space(k) for k in self._keys})
+        box, path = episode_bounds(self.sim.model, self.max_steps)
+        self._keys = observation_keys(self.sim.model.layout, box=box, path=path)
+        obs_spaces = {k.key: _space(k) for k in self._keys}
+        if self.flat_observation:
+            low, high = (b.numpy() for b in flat_bounds(self._keys))
+            obs_spaces[FLAT_KEY] = spaces.Box(low, high, shape=low.shape, dtype=np.float32)
+        self.single_observation_space = spaces.Dict(obs_spaces)
         self.single_action_space = _space(action_key(self.sim.model.robot))
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._prev_done = np.zeros(self.num_envs, dtype=np.bool_)
         self._device = self.sim.model.device
+
+    def observation_columns(self) -> dict[str, slice]:
+        """``{key: slice}``: each key's columns in ``"observation"`` (``flat_observation=True``)."""
+        return flat_columns(self._keys)
 
     def reset(
         self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None
@@ -155,10 +186,12 @@ class WheeledVectorEnv(VectorEnv):
             None if mask is None else torch.as_tensor(mask, device=self._device), jitter=self.jitter
         )
         if mask is None:
+            if self.stagger:
+                stagger(self.sim.state, self.max_steps)
             self._prev_done[:] = False
         else:
             self._prev_done[mask] = False
-        return _observation(self._keys, self.sim), {}
+        return _observation(self._keys, self.sim, self.flat_observation), {}
 
     def step(self, actions):
         a = wheel_speeds(actions, self.num_envs, self._device)
@@ -178,7 +211,7 @@ class WheeledVectorEnv(VectorEnv):
         terminated[prev] = False
         truncated[prev] = False
         self._prev_done = terminated | truncated
-        return _observation(self._keys, self.sim), reward, terminated, truncated, {}
+        return _observation(self._keys, self.sim, self.flat_observation), reward, terminated, truncated, {}
 
     def close_extras(self, **kwargs):
         pass
@@ -205,7 +238,7 @@ class WheeledGymEnv(gym.Env):
         vec.sim.step(a)
         reward, terminated = vec.task.evaluate(vec.sim.model, vec.sim.state)
         truncated = (vec.sim.state.step >= vec.max_steps) & ~terminated
-        obs = _observation(vec._keys, vec.sim)
+        obs = _observation(vec._keys, vec.sim, vec.flat_observation)
         return (
             {k: v[0].copy() for k, v in obs.items()},
             float(reward[0]),

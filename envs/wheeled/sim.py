@@ -10,6 +10,9 @@ Functions (all act in place on ``state`` and return it; masks are bool ``[N]`` o
 * :func:`sense` ``(model, state, mask=None)``: refresh readings without moving.
 * :func:`mark` ``(state, mask=None)``: remember odometry and pose, for
   ``state.distance_since_mark()`` and ``state.displacement_since_mark()``.
+* :func:`stagger` ``(state, max_steps, mask=None)``: draw the masked robots' episode step
+  counters in ``[0, max_steps)`` (keyed), so that episodes of a fixed length end at different
+  steps across the batch.
 
 Reverse driving is just negative wheel speeds. Without noise the motion is exactly reversible:
 replaying the executed speeds ``state.wheel`` negated, in reverse order, retraces the path
@@ -45,13 +48,26 @@ __all__ = [
     "set_pose",
     "get_pose",
     "mark",
+    "stagger",
     "capture_steps",
     "WheeledSim",
     "START_MODES",
+    "ENV_START",
+    "ENV_JITTER",
 ]
 
 START_MODES = {"cycle": 0, "first": 1, "random": 2, "keep": 3}
 """How :func:`reset` picks a start pose: ``robot_id % count``, the first, keyed random, or keep."""
+
+ENV_START = "random"
+"""The RL envs' default start mode (``WheeledEnv``, ``WheeledVectorEnv``; the simulator's own
+default stays ``"cycle"``): a keyed random start pose of the robot's map per episode."""
+ENV_JITTER = (0.05, 0.3)
+"""The RL envs' default start jitter: standard deviations of 5 cm (position, per axis) and
+0.3 rad (heading). Small enough that a jittered start rarely puts the body on a wall (measured
+on 8192 starts per built-in map: 0.07 % on ``p1_tight``, 0.05 % on ``hoffmann_dead_end``, none
+elsewhere; (0.1, 0.5) gives 12 % and 8 % there), large enough that robots with the same start
+pose and no noise drive apart (17 degrees of heading)."""
 
 
 def _stream(model: Model):
@@ -375,6 +391,40 @@ def mark(state: State, mask=None) -> State:
         idx = _as_index(mask, state.num_robots, state.device)
         state.mark_odometry[idx] = state.odometry[idx]
         state.mark_pose[idx] = state.pose[idx]
+    return state
+
+
+_STAGGER_KEY = 0x57A6
+"""The element index of :func:`stagger`'s draws (keeps them apart from other keyed draws)."""
+
+
+def stagger(state: State, max_steps: int, mask=None) -> State:
+    """Set the masked robots' (default: all) episode step counters ``state.step`` to a keyed
+    draw in ``[0, max_steps)``: robot i takes ``floor(u * max_steps)`` with ``u`` uniform, a hash
+    of (its noise seed, robot id, episode number) (:func:`fuzzyrl.rng.hash_uniform`), so the
+    draw does not depend on N or on the other robots, and a new episode draws anew.
+
+    Call it right after :func:`reset`: an env that truncates at ``step >= max_steps`` then ends
+    robot i's first episode after ``max_steps - step[i]`` steps (1 to ``max_steps``) instead of
+    all at once. Only the counter moves: pose, odometry and noise (keyed on ``tick``) are those
+    of the reset.
+    """
+    from fuzzyrl.rng import hash_uniform
+
+    if int(max_steps) < 1:
+        raise ValueError(f"max_steps: expected >= 1, got {max_steps}")
+    u = hash_uniform(
+        state.seed.to(torch.int64),
+        state.robot_id.to(torch.int64),
+        state.episode.to(torch.int64),
+        torch.tensor(_STAGGER_KEY, dtype=torch.int64, device=state.device),
+    )
+    draw = (u * int(max_steps)).to(torch.int32).clamp_(0, int(max_steps) - 1)
+    if mask is None:
+        state.step.copy_(draw)
+    else:
+        idx = _as_index(mask, state.num_robots, state.device)
+        state.step[idx] = draw[idx]
     return state
 
 

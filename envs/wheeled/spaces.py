@@ -8,50 +8,87 @@ adapters (:mod:`~fuzzyrl.envs.wheeled.gym`) as a space, and both read the values
 :func:`observe`, so the two cannot drift. Shapes are per robot; the adapters add the batch
 dimension N (TorchRL ``[N, ...]`` specs; Gymnasium single spaces, batched by ``batch_space``).
 
-============ ======= ======= ============================ ======= ==================================
-key          shape   dtype   bounds                       unit    meaning
-============ ======= ======= ============================ ======= ==================================
-``sonar``    [7]     float32 [0, 3]                       m       P1 sonars LFS, MFS, RFS, LSF, LSB,
-                                                                  RSF, RSB (one key per sensor
-                                                                  group of the layout, in order)
-``laser``    [177]   float32 [0, 8]                       m       P4 laser, scanner 0..176 degrees
-                                                                  (0 = robot's right)
-``ring``     [16]    float32 [0, 5]                       m       P4 sonar ring, front array first
-``beacon``   [3]     float32 [-pi, pi], [0, 1e6], [0, 1]  rad, m  bearing (CCW +), distance and
-                                                                  visibility of the goal (layouts
-                                                                  with the IR beacon)
-``bumper``   [1]     bool    {False, True}                        the last step ended in a contact
-``pose``     [3]     float32 [-1e6, 1e6] (envelope)       m, rad  x, y, heading (for plots and
-                                                                  privileged baselines)
-``odometry`` [1]     float32 [0, 1e9] (envelope)          m       path length this episode
-action       [2]     float32 [-max, max] (robot's         m/s     left and right wheel speed;
-                             ``max_wheel_speed``)                 negative drives backwards
-============ ======= ======= ============================ ======= ==================================
+=============== ===== ======= ============================= ====== ====================================
+key             shape dtype   bounds                        unit   meaning
+=============== ===== ======= ============================= ====== ====================================
+``sonar``       [7]   float32 [0, 3]                        m      P1 sonars LFS, MFS, RFS, LSF, LSB,
+                                                                   RSF, RSB (one key per sensor group
+                                                                   of the layout, in order)
+``laser``       [177] float32 [0, 8]                        m      P4 laser, scanner 0..176 degrees (0
+                                                                   = robot's right)
+``ring``        [16]  float32 [0, 5]                        m      P4 sonar ring, front array first
+``beacon``      [3]   float32 [-pi, pi], [0, diag], [0, 1]  rad, m bearing (CCW +), distance and
+                              (envelope: diag)                     visibility of the goal (layouts with
+                                                                   the IR beacon)
+``bumper``      [1]   bool    {False, True}                        the last step ended in a contact
+                                                                   (0.0 / 1.0 in ``observation``)
+``pose``        [3]   float32 [xmin, xmax], [ymin, ymax],   m, rad x, y, heading (for plots and
+                              [-pi, pi] (envelope: x, y)           privileged baselines)
+``odometry``    [1]   float32 [0, max_steps v_top dt]       m      path length this episode
+``observation`` [D]   float32 the rows' bounds, in order           only with ``flat_observation=True``:
+                                                                   every key above in this order,
+                                                                   flattened and cast to float32
+                                                                   (:func:`flat_columns`)
+action          [2]   float32 [-max, max] (robot's          m/s    left and right wheel speed; negative
+                              ``max_wheel_speed``)                 drives backwards
+=============== ===== ======= ============================= ====== ====================================
 
-Bounds are hard where the simulator guarantees them (ranges within each sensor's
-``max_range``, bearing, visibility, wheel speeds; the beacon's 1e6 m too, far beyond any map) and
-a nominal envelope for ``pose`` and ``odometry``, which have no limit of their own. Rendering,
-as in the legged envs' table: TorchRL gets ``Categorical(2)`` for bool, ``Bounded`` for hard
-bounds and ``Unbounded`` for an envelope; Gymnasium gets a ``Box`` with every bound (its
-checker warns on infinite ones) and the same dtype.
+Bounds are hard where the simulator guarantees them: ranges within each sensor's
+``max_range``; bearing and heading in [-pi, pi] (wrapped); visibility 0 or 1; wheel speeds;
+and ``odometry``, whose bound is the farthest a robot can drive in an episode of ``max_steps``
+steps: ``max_steps * v_top * dt`` with ``v_top`` the wheel limit plus the largest wheel noise
+the simulator can draw (its normal table stops at about 3.6 sigma), see :func:`episode_bounds`.
+Positions have no limit of their own (an open map, or a robot stepped on after its episode
+ended, can drive anywhere), so ``pose`` x, y and the beacon distance get an *envelope*: the
+bounding box of the env's maps (walls, starts, goal, exits; :meth:`Map.bounds`) padded by
+:data:`POSE_MARGIN`, and that box's diagonal ``diag`` (the goal lies inside the box). A robot
+inside closed walls never leaves the envelope, and where a built-in P1 maze is open its exits end
+the episode (escape) first. Without an env (``observation_keys(layout)`` alone) the envelope is the map
+format's own limit, +-:data:`~fuzzyrl.envs.wheeled.maps.MAX_COORD` m.
+
+Rendering, as in the legged envs' table: TorchRL gets ``Categorical(2)`` for bool, ``Bounded``
+for a row whose bounds are all hard and ``Unbounded`` for one with an envelope (``beacon``,
+``pose``); Gymnasium gets a ``Box`` with every bound (finite: its checker warns on infinite
+ones) and the same dtype. The flat ``"observation"`` (float32, the only key whose dtype is not the
+row's) is ``Bounded`` by the concatenated bounds in TorchRL and a ``Box`` in Gymnasium; its
+envelope columns are nominal there, as in the per-key spaces. Every dtype concatenates with a cast
+to float32 (bool ``bumper`` -> 0/1; no integer keys here).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
 
+from .maps import MAX_COORD
 from .model import State
 from .robot import RobotConfig, SensorLayout
 
-__all__ = ["ObservationKey", "observation_keys", "action_key", "observe"]
+__all__ = [
+    "ObservationKey",
+    "observation_keys",
+    "action_key",
+    "observe",
+    "episode_bounds",
+    "flat_columns",
+    "flat_bounds",
+    "flatten",
+    "FLAT_KEY",
+    "POSE_MARGIN",
+]
 
-_FAR = 1.0e6
-"""Envelope of positions (m) and angles (rad) in ``pose`` (Gymnasium wants finite bounds)."""
+FLAT_KEY = "observation"
+"""The key of the flat observation (``flat_observation=True``)."""
+POSE_MARGIN = 1.0
+"""Padding (m) of the maps' bounding box in the position envelope: start jitter, a step past an
+exit, a wheel's noise (see the module docstring)."""
+_WORLD = (-MAX_COORD, -MAX_COORD, MAX_COORD, MAX_COORD)
+"""Position envelope without an env: the map format's coordinate limit (m)."""
 _LONG = 1.0e9
-"""Envelope of path lengths (m)."""
+"""Path-length envelope (m) without an episode length."""
 
 
 @dataclass(frozen=True)
@@ -91,9 +128,49 @@ def _names(names: list[str]) -> str:
     return ", ".join(names) if len(names) <= 8 else f"{names[0]} .. {names[-1]}"
 
 
-def observation_keys(layout: SensorLayout) -> list[ObservationKey]:
+def episode_bounds(model, max_steps: int) -> tuple[tuple[float, float, float, float], float]:
+    """``(box, path)`` of a :class:`~fuzzyrl.envs.wheeled.model.Model` run for episodes of
+    ``max_steps`` steps: the position envelope ``box = (xmin, ymin, xmax, ymax)`` (m), the
+    bounding box of every map of the model padded by :data:`POSE_MARGIN`, and ``path`` (m), the
+    most a robot can drive in one episode, ``max_steps * v_top * dt``, where ``v_top`` is the
+    wheel limit plus the largest wheel noise the simulator can draw (``wheel_noise_abs +
+    wheel_noise_rel * max_wheel_speed`` times the end of its normal table; no noise with
+    ``noise=False``). The centre moves at the mean of the two wheels, at most ``v_top``."""
+    boxes = [m.bounds(POSE_MARGIN) for m in model.maps]
+    box = (
+        min(b[0] for b in boxes),
+        min(b[1] for b in boxes),
+        max(b[2] for b in boxes),
+        max(b[3] for b in boxes),
+    )
+    r = model.robot
+    v = float(r.max_wheel_speed)
+    if model.noise:
+        z = float(model.normal_table.abs().max())
+        v += (float(r.wheel_noise_abs) + float(r.wheel_noise_rel) * v) * z
+    # the state sums the steps in float32: a sum of n terms rounds up by at most n * 2**-24
+    path = float(max_steps) * v * float(model.dt) * (1.0 + (max_steps + 1) * 2.0**-23)
+    return box, path
+
+
+def observation_keys(
+    layout: SensorLayout,
+    *,
+    box: Sequence[float] | None = None,
+    path: float | None = None,
+) -> list[ObservationKey]:
     """The observation keys of a robot with ``layout``, in order: one per sensor group, then
-    ``beacon`` (if the layout has it), ``bumper``, ``pose`` and ``odometry``."""
+    ``beacon`` (if the layout has it), ``bumper``, ``pose`` and ``odometry``.
+
+    ``box`` ``(xmin, ymin, xmax, ymax)`` (m) and ``path`` (m) are the position envelope and the
+    path-length bound of :func:`episode_bounds` (the env's maps and episode length); without them
+    the envelope is the map format's limit (+-``MAX_COORD`` m) and the path an envelope of 1e9 m.
+    """
+    x0, y0, x1, y1 = (float(v) for v in (box if box is not None else _WORLD))
+    if not (x0 < x1 and y0 < y1 and all(math.isfinite(v) for v in (x0, y0, x1, y1))):
+        raise ValueError(f"box: expected finite (xmin, ymin, xmax, ymax) with min < max, got {box!r}")
+    if path is not None and not (math.isfinite(path) and path > 0):
+        raise ValueError(f"path: expected a finite path length > 0 (m), got {path!r}")
     keys = []
     for group, sl in layout.groups().items():
         sensors = layout.sensors[sl]
@@ -117,10 +194,11 @@ def observation_keys(layout: SensorLayout) -> list[ObservationKey]:
                 shape=(3,),
                 dtype=torch.float32,
                 low=(-math.pi, 0.0, 0.0),
-                high=(math.pi, 1.0e6, 1.0),
+                high=(math.pi, math.hypot(x1 - x0, y1 - y0), 1.0),
                 unit="rad, m",
                 meaning="bearing (CCW +), distance and visibility (0/1) of the goal beacon",
                 field="beacon",
+                hard=False,
             )
         )
     keys += [
@@ -138,8 +216,8 @@ def observation_keys(layout: SensorLayout) -> list[ObservationKey]:
             key="pose",
             shape=(3,),
             dtype=torch.float32,
-            low=(-_FAR,) * 3,
-            high=(_FAR,) * 3,
+            low=(x0, y0, -math.pi),
+            high=(x1, y1, math.pi),
             unit="m, rad",
             meaning="x, y, heading in [-pi, pi)",
             field="pose",
@@ -150,11 +228,11 @@ def observation_keys(layout: SensorLayout) -> list[ObservationKey]:
             shape=(1,),
             dtype=torch.float32,
             low=(0.0,),
-            high=(_LONG,),
+            high=(float(path) if path is not None else _LONG,),
             unit="m",
             meaning="path length this episode (forward or backward)",
             field="odometry",
-            hard=False,
+            hard=path is not None,
         ),
     ]
     return keys
@@ -186,3 +264,36 @@ def observe(keys: list[ObservationKey], state: State) -> dict[str, torch.Tensor]
             value = value[:, None]
         out[k.key] = value.clone()
     return out
+
+
+# ---- the flat observation ------------------------------------------------------------------
+def flat_columns(keys: Sequence[ObservationKey]) -> dict[str, slice]:
+    """``{key: slice}``: the columns of each key in the flat observation ``[N, D]`` (the keys'
+    order, each flattened row-major); ``D`` is the last slice's ``stop``.
+
+    >>> from fuzzyrl.envs.wheeled.robot import p1_layout
+    >>> flat_columns(observation_keys(p1_layout()))
+    {'sonar': slice(0, 7, None), 'beacon': slice(7, 10, None), 'bumper': slice(10, 11, None), 'pose': slice(11, 14, None), 'odometry': slice(14, 15, None)}
+    """
+    out, start = {}, 0
+    for k in keys:
+        n = math.prod(k.shape)
+        out[k.key] = slice(start, start + n)
+        start += n
+    return out
+
+
+def flat_bounds(keys: Sequence[ObservationKey]) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(low, high)`` float32 ``[D]``: the rows' bounds concatenated in :func:`flat_columns`
+    order (bool rows [0, 1])."""
+    low = torch.tensor([v for k in keys for v in k.low], dtype=torch.float32)
+    high = torch.tensor([v for k in keys for v in k.high], dtype=torch.float32)
+    return low, high
+
+
+def flatten(obs: dict[str, torch.Tensor], keys: Sequence[ObservationKey]) -> torch.Tensor:
+    """The flat observation ``[N, D]`` float32 of per-key observations ``{key: [N, *shape]}``:
+    each flattened and cast to float32 (bool -> 0.0/1.0), concatenated in the keys' order."""
+    parts = [obs[k.key] for k in keys]
+    n = parts[0].shape[0]
+    return torch.cat([v.reshape(n, -1).to(torch.float32) for v in parts], dim=-1)

@@ -40,7 +40,8 @@ def test_observation_keys_and_bounds():
 
 
 def test_partial_reset_through_reset_key():
-    env = WheeledEnv("p1_complex", num_envs=6, noise=False)
+    # the old defaults (start="cycle", no jitter) stay reachable: robot i restarts at start i % 2
+    env = WheeledEnv("p1_complex", num_envs=6, noise=False, start="cycle", jitter=(0.0, 0.0))
     env.reset()
     td = env.rand_step(env.reset())
     for _ in range(10):
@@ -128,7 +129,7 @@ def test_gymnasium_env_checker(kw):
 def test_vector_env_spaces_and_next_step_autoreset():
     from gymnasium.vector import AutoresetMode
 
-    env = WheeledVectorEnv("p1_complex", num_envs=5, max_steps=4, seed=0)
+    env = WheeledVectorEnv("p1_complex", num_envs=5, max_steps=4, seed=0, start="cycle", jitter=(0, 0))
     assert env.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
     obs, info = env.reset(seed=2)
     assert env.observation_space.contains(obs)
