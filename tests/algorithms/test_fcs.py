@@ -295,3 +295,25 @@ def test_a_wedged_robot_stops_backing_after_max_backing_steps():
         stages.append(int(lrn.back_stage[0]) if int(lrn.phase[0]) == 1 else 2)
     # FB after 20 steps of backing; SB at once (2 x an FB of 0 m), then the first trial
     assert stages[:19] == [0] * 19 and stages[19:] == [2] * 26 and lrn.phase.tolist() == [2, 2]
+
+
+def test_ltm_checkpoint_keeps_the_used_prefix_and_restores_exactly():
+    ltm = LongTermMemory(3, capacity=50, slots=4)
+    rules, cons = _chunk([1, 3], [[0, 3], [3, 0]])
+    three = lambda t: t.expand(3, *t.shape[1:]).clone()  # noqa: E731
+    ltm.store(torch.tensor([True, False, True]), three(rules), three(cons), difficulty=torch.tensor([5, 0, 2]))
+    ltm.store(torch.tensor([True, False, False]), three(rules), three(cons), difficulty=torch.tensor([1, 0, 0]))
+    ltm.touch(torch.tensor([1, 0, 0]), torch.tensor([True, False, False]))
+    ltm.tick()
+    state = ltm.state_dict()
+    assert state["rules"].shape == (3, 2, 4) and state["capacity"] == 50  # the span, not capacity
+    again = LongTermMemory(3, capacity=50, slots=4)
+    again.load_state_dict(state)
+    for k in ("rules", "consequents", "frequency", "difficulty", "age", "stamp", "count", "_clock"):
+        assert torch.equal(getattr(again, k), getattr(ltm, k)), k
+    full = {k: getattr(ltm, k).clone() for k in ("rules", "consequents", "frequency", "difficulty", "age", "stamp", "count", "_clock")}
+    older = LongTermMemory(3, capacity=50, slots=4)
+    older.load_state_dict(full)  # a checkpoint written before the cut (whole capacity) still loads
+    assert torch.equal(older.rules, ltm.rules) and torch.equal(older.stamp, ltm.stamp)
+    with pytest.raises(ValueError, match="ltm capacity"):
+        LongTermMemory(3, capacity=40, slots=4).load_state_dict(state)

@@ -138,10 +138,36 @@ class LongTermMemory:
         inc = self.used.long() if mask is None else self.used.long() * mask.long().unsqueeze(-1)
         self.age += inc
 
+    _COUNTERS = ("rules", "consequents", "frequency", "difficulty", "age", "stamp")
+    """per-slot tensors ``[P, C, ...]``; slots past :attr:`span` hold their initial values"""
+    _EMPTY = {"rules": -1, "consequents": 0, "frequency": 0, "difficulty": 0, "age": 0, "stamp": -1}
+    """the value of each per-slot tensor in a slot that never held a chunk"""
+
     def state_dict(self) -> dict:
-        return {k: getattr(self, k).clone() for k in
-                ("rules", "consequents", "frequency", "difficulty", "age", "stamp", "count", "_clock")}
+        """The memory with the per-slot tensors cut to the used prefix ``[:, :span]``.
+
+        Slots past the span were never written (stores fill the lowest free slot), so they are
+        not saved: a checkpoint grows with the chunks stored, not with ``capacity`` (2 000 slots
+        of 45 rules x 2 outputs are ~1.4 MB of int64 per learner when saved whole).
+        """
+        n = self.span
+        out = {k: getattr(self, k)[:, :n].clone() for k in self._COUNTERS}
+        out.update(count=self.count.clone(), _clock=self._clock.clone(), capacity=self.capacity)
+        return out
 
     def load_state_dict(self, state: dict) -> None:
-        for k, v in state.items():
-            setattr(self, k, v.clone())
+        """Restore :meth:`state_dict`'s output (or an older full-capacity one), padding the
+        per-slot tensors back to ``capacity`` with the values of never-used slots."""
+        capacity = int(state.get("capacity", self.capacity))
+        if capacity != self.capacity:
+            raise ValueError(f"ltm capacity: checkpoint has {capacity} slots, this learner {self.capacity}")
+        for k in self._COUNTERS:
+            saved = state[k]
+            full = getattr(self, k)
+            if saved.shape[2:] != full.shape[2:] or saved.shape[0] != full.shape[0] or saved.shape[1] > self.capacity:
+                raise ValueError(f"ltm {k}: checkpoint shape {tuple(saved.shape)} does not fit {tuple(full.shape)}")
+            value = torch.full_like(full, self._EMPTY[k])
+            value[:, : saved.shape[1]] = saved.to(full.device)
+            setattr(self, k, value)
+        self.count = state["count"].clone()
+        self._clock = state["_clock"].clone()
