@@ -182,7 +182,7 @@ class Teacher(nn.Module):
         self.mistakes, self.rng = mistakes, rng
 
     def forward(self, s: torch.Tensor) -> torch.Tensor:
-        a = self.table[s]
+        a = self.table[s.squeeze(-1)]  # feature_state [N, 1] -> behaviour [N]
         if self.mistakes > 0:
             u = self.rng.uniform((2,)).view(-1, 2)
             a = torch.where(u[:, 0] < self.mistakes, (u[:, 1] * A).long().clamp_max(A - 1), a)
@@ -208,13 +208,13 @@ def run_episodes(env, policy, config: Config, unit: int, learner: TabularQ | Non
     rec = []
     while bool(active.any()):
         td = policy(td)
-        s, a = td["feature_state"], td["action"]
+        s, a = td["feature_state"].squeeze(-1), td["action"]
         greedy_taken = None
         if online and learner.watkins:
             greedy_taken = td["action_value"].gather(-1, a.unsqueeze(-1)).squeeze(-1) == td["action_value"].amax(-1)
         nxt = env.step(td)["next"]
         k = nxt["steps"].squeeze(-1)
-        r, s1 = nxt["reward"].squeeze(-1), nxt["feature_state"]
+        r, s1 = nxt["reward"].squeeze(-1), nxt["feature_state"].squeeze(-1)
         term, trunc = nxt["terminated"].squeeze(-1), nxt["truncated"].squeeze(-1)
         if online:  # P2: Q(lambda) update at each feature-state change
             learner.update(s, a, r, s1, term, k if config.smdp_discount else 1, greedy_taken=greedy_taken,
@@ -373,7 +373,8 @@ def train(config: Config, run: RunDir) -> dict:
             env = make_env(config, [play] * P)
         env.start = play
         rng = KeyedRNG(_seed(config, 2 + i), members)
-        policy = make_q_policy(learner, env.action_spec_unbatched, eps=config.learner.eps, rng=rng, in_key="feature_state")
+        policy = make_q_policy(FieldTable(learner, 1), env.action_spec_unbatched, eps=config.learner.eps, rng=rng,
+                               in_key="feature_state")
         before = greedy(learner.q)
         learner.reset_traces()
         out = run_episodes(env, policy, config, 2 + i, learner=learner, online=True)

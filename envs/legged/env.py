@@ -4,7 +4,7 @@
 >>> env = SoccerEnv(num_envs=64, level="behaviour", start="play1")
 >>> td = env.rollout(10, break_when_any_done=False)
 >>> td["next", "feature_state"].shape, td["next", "steps"].shape  # steps: primitive steps taken
-(torch.Size([64, 10]), torch.Size([64, 10, 1]))
+(torch.Size([64, 10, 1]), torch.Size([64, 10, 1]))
 """
 
 from __future__ import annotations
@@ -21,7 +21,18 @@ from .behaviours import P2_BEHAVIOURS, BehaviourConfig, behaviour_ids
 from .config import SoccerConfig
 from .plays import Start
 from .sim import SoccerSim
-from .spaces import LEVELS, ObservationKey, num_actions, observation_keys, observation_rst, observe
+from .spaces import (
+    FLAT_KEY,
+    LEVELS,
+    ObservationKey,
+    flat_bounds,
+    flat_columns,
+    flatten,
+    num_actions,
+    observation_keys,
+    observation_rst,
+    observe,
+)
 
 __all__ = ["SoccerEnv"]
 
@@ -61,9 +72,17 @@ class SoccerEnv(EnvBase):
       ``config.behaviour_max_steps`` primitive steps (a temporally extended action, P2 §2.2);
       ``steps`` says how many primitive steps it took, so step counts compare with P2.
 
-    **Observation** (all [N, ...]; the table of :mod:`~fuzzyrl.envs.legged.spaces`):
+    **Observation** (all [N, ...] with a trailing dimension; the table of
+    :mod:`~fuzzyrl.envs.legged.spaces`, which also gives the bounds):
 
 %(observation_table)s
+
+    With ``flat_observation=True`` the env also writes ``"observation" [N, D]`` float32: the
+    keys above in this order, flattened and cast (``feature_state``, ``fallen`` and ``steps``
+    as float 0..15, 0/1 and counts), with a ``Bounded`` spec of the concatenated bounds; the
+    per-key outputs stay. :meth:`observation_columns` gives each key's columns
+    (``local_map`` 0:36, ``feature_state`` 36, ``head_pan`` 37, ``fallen`` 38, ``monitor``
+    39:46, ``steps`` 46; without the monitor ``steps`` is 39 and D = 40).
 
     **Rewards** (P2's heterogeneous rewards, weights in ``config.rewards``): the task reward
     from the monitor when a goal falls (target goal ``goal``, own goal ``own_goal``) plus dense
@@ -71,8 +90,12 @@ class SoccerEnv(EnvBase):
     (weight x decrease) or absolute (-weight x value); summed over a behaviour's steps.
 
     **Starting state.** ``start`` names a start box from
-    :data:`~fuzzyrl.envs.legged.plays.STARTS` (``"random"``, ``"p0"``, ``"play1"``..``"play5"``)
-    or one name per robot; placements are drawn keyed on (seed, robot, episode).
+    :data:`~fuzzyrl.envs.legged.plays.STARTS` (``"random"``, the default: robot and ball
+    anywhere on the field; ``"p0"``, ``"play1"``..``"play5"``) or one name per robot;
+    placements are drawn inside the box keyed on (seed, robot, episode), so robots of a batch
+    start apart already (unlike the wheeled envs' start *poses*, nothing to jitter: ``jitter``
+    only widens the boxes). No step-counter stagger here: the episode step also times the goal
+    (``goal_steps``), which P2's step counts read.
 
     **Episode end.** ``terminated`` when a goal is scored on the robot's field; ``truncated``
     after ``config.max_steps`` primitive steps (P2: 2000).
@@ -89,6 +112,7 @@ class SoccerEnv(EnvBase):
         start: start box name(s) used by resets.
         behaviours: behaviour names of the behaviour-level action set.
         monitor: include the overhead-monitor observation.
+        flat_observation: also write the flat float32 ``"observation" [N, D]`` (see above).
         jitter: widen start boxes by +- jitter metres (jittered plays).
         device: torch device; the simulator runs there.
         seed: noise/placement seed (default ``config.seed``).
@@ -111,6 +135,7 @@ class SoccerEnv(EnvBase):
         device: torch.device | str = "cpu",
         seed: int | None = None,
         behaviour_config: BehaviourConfig | None = None,
+        flat_observation: bool = False,
     ):
         if level not in LEVELS:
             raise ValueError(f"level: {level!r} is not one of {', '.join(LEVELS)}")
@@ -126,6 +151,7 @@ class SoccerEnv(EnvBase):
         self.start = start if isinstance(start, (str, Start)) else list(start)
         self.jitter = float(jitter)
         self.with_monitor = bool(monitor)
+        self.flat_observation = bool(flat_observation)
         self.behaviour_names = tuple(behaviours)
         self._beh_table = torch.tensor(behaviour_ids(self.behaviour_names), dtype=torch.int64, device=self.device)
         self._make_specs()
@@ -135,7 +161,11 @@ class SoccerEnv(EnvBase):
         N = self.sim.num_robots
         dev = self.device
         self._obs_keys = observation_keys(self.sim.config, monitor=self.with_monitor)
-        self.observation_spec = Composite({r.key: _spec(r, N, dev) for r in self._obs_keys}, shape=(N,), device=dev)
+        specs = {r.key: _spec(r, N, dev) for r in self._obs_keys}
+        if self.flat_observation:
+            lo, hi = (b.to(dev).expand(N, -1).clone() for b in flat_bounds(self._obs_keys))
+            specs[FLAT_KEY] = Bounded(lo, hi, shape=lo.shape, dtype=torch.float32, device=dev)
+        self.observation_spec = Composite(specs, shape=(N,), device=dev)
         n_act = num_actions(self.level, self.behaviour_names)
         self.action_spec = Categorical(n_act, shape=(N,), dtype=torch.int64, device=dev)
         self.reward_spec = Unbounded(shape=(N, 1), dtype=torch.float32, device=dev)
@@ -151,12 +181,19 @@ class SoccerEnv(EnvBase):
     def _observation(self, steps: torch.Tensor) -> dict:
         sim = self.sim
         out = observe(sim, steps, self._obs_keys)
+        if self.flat_observation:
+            out[FLAT_KEY] = flatten(out, self._obs_keys)
         terminated = sim.terminated().unsqueeze(-1)
         truncated = sim.truncated().unsqueeze(-1)
         out["terminated"] = terminated
         out["truncated"] = truncated
         out["done"] = terminated | truncated
         return out
+
+    def observation_columns(self) -> dict[str, slice]:
+        """``{key: slice}``: each observation key's columns in ``"observation" [N, D]``
+        (``flat_observation=True``), in the table's order."""
+        return flat_columns(self._obs_keys)
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         mask = None

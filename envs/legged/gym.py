@@ -10,6 +10,9 @@ Registered ids: ``fuzzyrl/Soccer-v0`` (``gymnasium.make`` gives :class:`SoccerGy
 same as :class:`~fuzzyrl.envs.legged.env.SoccerEnv`'s, as NumPy arrays (an action outside
 ``[0, n)``, non-integer or wrongly shaped is refused: :func:`discrete_actions`): both adapters render
 the table of :mod:`~fuzzyrl.envs.legged.spaces` (the ``monitor`` key is always included here).
+``feature_state`` is a ``MultiDiscrete([16])`` of shape ``(1,)`` per robot (``(N, 1)`` batched),
+as its ``[N, 1]`` TorchRL spec; ``flat_observation=True`` adds ``"observation"``, a float32 ``Box``
+``[47]`` of every key in the table's order (:func:`~fuzzyrl.envs.legged.spaces.flat_columns`).
 """
 
 from __future__ import annotations
@@ -28,20 +31,38 @@ from ..registration import register_envs
 from .behaviours import P2_BEHAVIOURS, behaviour_ids
 from .config import SoccerConfig
 from .sim import SoccerSim
-from .spaces import ObservationKey, num_actions, observation_keys, observation_rst, observe
+from .spaces import (
+    FLAT_KEY,
+    ObservationKey,
+    flat_bounds,
+    flat_columns,
+    flatten,
+    num_actions,
+    observation_keys,
+    observation_rst,
+    observe,
+)
 
 __all__ = ["SoccerVectorEnv", "SoccerGymEnv", "soccer_observation_space", "discrete_actions"]
 
 
-def soccer_observation_space(config: SoccerConfig) -> spaces.Dict:
-    """The single-robot observation space (the table of :mod:`~fuzzyrl.envs.legged.spaces`)."""
-    return spaces.Dict({r.key: _space(r) for r in observation_keys(config)})
+def soccer_observation_space(config: SoccerConfig, *, flat_observation: bool = False) -> spaces.Dict:
+    """The single-robot observation space (the table of :mod:`~fuzzyrl.envs.legged.spaces`;
+    with ``flat_observation`` also the float32 ``"observation"`` ``Box``)."""
+    keys = observation_keys(config)
+    out = {r.key: _space(r) for r in keys}
+    if flat_observation:
+        lo, hi = (b.numpy() for b in flat_bounds(keys))
+        out[FLAT_KEY] = spaces.Box(lo, hi, shape=lo.shape, dtype=np.float32)
+    return spaces.Dict(out)
 
 
 def _space(row: ObservationKey) -> spaces.Space:
     dtype = torch.empty((), dtype=row.dtype).numpy().dtype
     if row.categories and row.shape == ():
         return spaces.Discrete(row.categories)
+    if row.categories and row.dtype != torch.bool:
+        return spaces.MultiDiscrete(np.full(row.shape, row.categories, dtype=dtype), dtype=dtype)
     if row.categories:
         return spaces.Box(0, row.categories - 1, shape=row.shape, dtype=dtype)
     lo, hi = row.bounds()
@@ -71,8 +92,9 @@ def discrete_actions(actions, num_envs: int, n: int) -> np.ndarray:
 class _Core:
     """The simulator plus the observation/step logic shared by both adapters."""
 
-    def __init__(self, config, num_fields, level, start, behaviours, device, seed):
+    def __init__(self, config, num_fields, level, start, behaviours, device, seed, flat=False):
         config = config if config is not None else SoccerConfig()
+        self.flat = bool(flat)
         self.n_actions = num_actions(level, behaviours)
         self.sim = SoccerSim(config, num_fields=num_fields, device=device)
         if seed is not None:
@@ -85,6 +107,8 @@ class _Core:
 
     def obs(self, steps: torch.Tensor) -> dict[str, np.ndarray]:
         out = observe(self.sim, steps.to(torch.int64).reshape(-1, 1), self.keys)
+        if self.flat:
+            out[FLAT_KEY] = flatten(out, self.keys)
         return {k: v.cpu().numpy() for k, v in out.items()}
 
     def reseed(self, seed: int | None) -> None:
@@ -118,7 +142,7 @@ class SoccerVectorEnv(VectorEnv):
 
     Args:
         num_envs: number of robots N.
-        config, level, start, behaviours, device, seed: as for
+        config, level, start, behaviours, device, seed, flat_observation: as for
             :class:`~fuzzyrl.envs.legged.env.SoccerEnv`.
     """
 
@@ -134,13 +158,14 @@ class SoccerVectorEnv(VectorEnv):
         behaviours: Sequence[str] = P2_BEHAVIOURS,
         device: torch.device | str = "cpu",
         seed: int | None = None,
+        flat_observation: bool = False,
     ):
         R = (config or SoccerConfig()).robots_per_field
         if num_envs % R:
             raise ValueError(f"num_envs: {num_envs} is not a multiple of robots_per_field={R}")
-        self._core = _Core(config, num_envs // R, level, start, behaviours, device, seed)
+        self._core = _Core(config, num_envs // R, level, start, behaviours, device, seed, flat_observation)
         self.num_envs = num_envs
-        self.single_observation_space = soccer_observation_space(self._core.sim.config)
+        self.single_observation_space = soccer_observation_space(self._core.sim.config, flat_observation=flat_observation)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.single_action_space = spaces.Discrete(self._core.n_actions)
         self.action_space = batch_space(self.single_action_space, num_envs)
@@ -150,6 +175,10 @@ class SoccerVectorEnv(VectorEnv):
     @property
     def sim(self) -> SoccerSim:
         return self._core.sim
+
+    def observation_columns(self) -> dict[str, slice]:
+        """``{key: slice}``: each key's columns in ``"observation"`` (``flat_observation=True``)."""
+        return flat_columns(self._core.keys)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Reset all robots (or ``options["reset_mask"]`` [N] bool); a seed restarts the noise."""
@@ -200,11 +229,12 @@ class SoccerGymEnv(gymnasium.Env):
         start: str = "random",
         behaviours: Sequence[str] = P2_BEHAVIOURS,
         seed: int | None = None,
+        flat_observation: bool = False,
     ):
         if (config or SoccerConfig()).robots_per_field != 1:
             raise ValueError("SoccerGymEnv: robots_per_field must be 1 (use SoccerVectorEnv)")
-        self._core = _Core(config, 1, level, start, behaviours, "cpu", seed)
-        self.observation_space = soccer_observation_space(self._core.sim.config)
+        self._core = _Core(config, 1, level, start, behaviours, "cpu", seed, flat_observation)
+        self.observation_space = soccer_observation_space(self._core.sim.config, flat_observation=flat_observation)
         self.action_space = spaces.Discrete(self._core.n_actions)
 
     @property
@@ -224,9 +254,7 @@ class SoccerGymEnv(gymnasium.Env):
 
     @staticmethod
     def _one(obs: dict[str, np.ndarray]) -> dict[str, Any]:
-        out = {k: v[0] for k, v in obs.items()}
-        out["feature_state"] = int(out["feature_state"])
-        return out
+        return {k: v[0] for k, v in obs.items()}
 
 
 SoccerVectorEnv.__doc__ = SoccerVectorEnv.__doc__.replace("%(observation_table)s", "\n".join("    " + s for s in observation_rst().splitlines()))

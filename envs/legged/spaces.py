@@ -7,14 +7,26 @@ adapters (:class:`~.gym.SoccerVectorEnv`, :class:`~.gym.SoccerGymEnv`) their
 ``observation_space``, and both read the values with :func:`observe`; the observation tables in
 their docstrings are rendered from the rows too (:func:`observation_rst`).
 
+Every key is ``[N, k...]`` with at least one trailing dimension (``feature_state`` is ``[N,
+1]``, like ``steps``, ``head_pan`` and ``fallen``). Dtypes: float32 but ``feature_state`` and
+``steps`` (int64) and ``fallen`` (bool); the flat ``"observation"`` (``flat_observation=True``)
+casts all of them to float32 (bool -> 0.0/1.0, ints exactly: all are below 2**24), concatenated
+in the table's order (:func:`flat_columns`).
+
 Bounds are hard where the simulator guarantees them (angles, certainty values, the head's pan
-range, counts) and an envelope elsewhere, which values stay inside in practice: ``BIG`` =
-100 m or m/s for distances, positions and speeds (beyond any field, odometry drift or ball
-speed), and the image area times ``1 + 10 * perception.size_noise`` for the blob size ``s``
-(its Gaussian noise is applied after the blob is clipped to the image area, so a goal seen from
-up close reads above the image area). Gymnasium gets every bound as a ``Box``; TorchRL renders
-a row with envelope bounds as ``Unbounded``, one with hard bounds as ``Bounded``, and the
-categorical rows as ``Categorical``.
+range, counts: ``steps`` at most ``config.behaviour_max_steps``) and an envelope elsewhere,
+which values stay inside in practice, taken from the world (:func:`world_box`: the field, the
+goal boxes and the landmarks, half extents ``X = length/2 + goal_depth`` and ``Y = width/2 +
+landmark_offset``, diagonal ``diag``): monitor positions within +-X, +-Y (the walls keep
+robots and ball inside); local-map distances up to :data:`REACH` x ``diag`` (a remembered object
+drifts with the odometry error until it is forgotten; 512 fields x 1500 random steps reached
+1.23 ``diag`` on P0's field and 1.16 on P2's); ball speeds up to :data:`SPEED` x
+``robot.kick_speed`` (reached: 1.16 x). The blob size ``s`` goes up to the image area times ``1
++ 10 * perception.size_noise`` (its Gaussian noise is applied after the blob is clipped to the
+image area, so a goal seen from up close reads above the image area). Gymnasium gets every bound
+as a ``Box``; TorchRL renders a row with envelope bounds as ``Unbounded``, one with hard bounds
+as ``Bounded``, and the categorical rows as ``Categorical``; the flat ``"observation"`` is
+``Bounded`` by the concatenated bounds (categorical rows: 0 .. categories - 1).
 """
 
 from __future__ import annotations
@@ -28,14 +40,21 @@ import torch
 from .config import SoccerConfig
 from .ids import COMMANDS, NUM_OBJECTS
 
-__all__ = ["LEVELS", "BIG", "ObservationKey", "observation_keys", "observe", "num_actions", "observation_rst"]
+__all__ = [
+    "LEVELS", "REACH", "SPEED", "FLAT_KEY", "ObservationKey", "observation_keys", "observe", "num_actions",
+    "observation_rst", "world_box", "flat_columns", "flat_bounds", "flatten",
+]
 
 LEVELS: tuple[str, ...] = ("primitive", "behaviour")
 """Action levels: a walking command per step, or a scripted behaviour until the feature state
 changes (P2's temporally extended actions)."""
 
-BIG = 100.0
-"""Envelope [m or m/s] of the observations the simulator does not bound itself."""
+REACH = 2.0
+"""Envelope of local-map distances, in world diagonals (:func:`world_box`)."""
+SPEED = 2.0
+"""Envelope of ball speeds, in kick speeds (``robot.kick_speed``)."""
+FLAT_KEY = "observation"
+"""The key of the flat observation (``flat_observation=True``)."""
 
 
 @dataclass(frozen=True)
@@ -67,10 +86,24 @@ class ObservationKey:
     """the TorchRL adapter leaves it out with ``monitor=False``"""
 
     def bounds(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """(low, high) as float64 tensors of ``shape``."""
-        lo = torch.as_tensor(self.low, dtype=torch.float64).expand(self.shape)
-        hi = torch.as_tensor(self.high, dtype=torch.float64).expand(self.shape)
+        """(low, high) as float64 tensors of ``shape`` (categorical rows: 0 and categories - 1)."""
+        if self.categories:
+            lo, hi = 0.0, float(self.categories - 1)
+        else:
+            lo, hi = self.low, self.high
+        lo = torch.as_tensor(lo, dtype=torch.float64).expand(self.shape)
+        hi = torch.as_tensor(hi, dtype=torch.float64).expand(self.shape)
         return lo, hi
+
+
+def world_box(config: SoccerConfig) -> tuple[float, float, float]:
+    """``(X, Y, diag)`` [m]: half extents of the box holding the field, both goal boxes and the
+    landmarks (``X = length/2 + goal_depth``, ``Y = width/2 + landmark_offset``), and its
+    diagonal ``hypot(2X, 2Y)``."""
+    f = config.field
+    X = f.length / 2 + f.goal_depth
+    Y = f.width / 2 + f.landmark_offset
+    return X, Y, math.hypot(2 * X, 2 * Y)
 
 
 def observation_keys(config: SoccerConfig, *, monitor: bool = True) -> tuple[ObservationKey, ...]:
@@ -78,17 +111,20 @@ def observation_keys(config: SoccerConfig, *, monitor: bool = True) -> tuple[Obs
     per = config.perception
     pan = per.pan_limit
     s_max = per.image_width * per.image_height * (1.0 + 10.0 * per.size_noise)
+    X, hw = config.field.length / 2 + config.field.goal_depth, config.field.width / 2
+    d_max = REACH * world_box(config)[2]
+    v = SPEED * config.robot.kick_speed
     rows = (
         ObservationKey(
             "local_map", (NUM_OBJECTS, 4), torch.float32,
-            (-math.pi, 0.0, 0.0, 0.0), (math.pi, BIG, s_max, 1.0), "rad, m, px, 1",
+            (-math.pi, 0.0, 0.0, 0.0), (math.pi, d_max, s_max, 1.0), "rad, m, px, 1",
             "B(θ, d, s, CV) for ball, target goal, own goal and six landmarks (zeros if never seen)",
             read=lambda sim: sim.state.lmap.clone(), hard=False,
         ),
         ObservationKey(
-            "feature_state", (), torch.int64, 0, 15, "",
+            "feature_state", (1,), torch.int64, 0, 15, "",
             "P2 feature state 8·p1 + 4·p2 + 2·p3 + p4 (0..15)",
-            categories=16, read=lambda sim: sim.state.feature.to(torch.int64),
+            categories=16, read=lambda sim: sim.state.feature.to(torch.int64).unsqueeze(-1),
         ),
         ObservationKey(
             "head_pan", (1,), torch.float32, -pan, pan, "rad", "head pan, within ±perception.pan_limit",
@@ -100,13 +136,13 @@ def observation_keys(config: SoccerConfig, *, monitor: bool = True) -> tuple[Obs
         ),
         ObservationKey(
             "monitor", (7,), torch.float32,
-            (-BIG, -BIG, -math.pi, -BIG, -BIG, -BIG, -BIG), (BIG, BIG, math.pi, BIG, BIG, BIG, BIG),
+            (-X, -hw, -math.pi, -X, -hw, -v, -v), (X, hw, math.pi, X, hw, v, v),
             "m, m, rad, m, m, m/s, m/s",
             "overhead monitor, true robot x, y, θ and ball x, y, vx, vy (for rewards and teachers)",
             read=lambda sim: sim.state.monitor.clone(), hard=False, optional=True,
         ),
         ObservationKey(
-            "steps", (1,), torch.int64, 0, 2**31 - 1, "steps",
+            "steps", (1,), torch.int64, 0, max(1, config.behaviour_max_steps), "steps",
             "primitive steps the last action took (1 at the primitive level, 0 after a reset)",
         ),
     )
@@ -116,6 +152,35 @@ def observation_keys(config: SoccerConfig, *, monitor: bool = True) -> tuple[Obs
 def observe(sim, steps: torch.Tensor, keys: Sequence[ObservationKey]) -> dict[str, torch.Tensor]:
     """The observation of every robot: {key: [N, *shape] tensor}; ``steps`` [N, 1] int64."""
     return {r.key: (steps if r.read is None else r.read(sim)) for r in keys}
+
+
+def flat_columns(keys: Sequence[ObservationKey]) -> dict[str, slice]:
+    """``{key: slice}``: the columns of each key in the flat observation ``[N, D]`` (the keys'
+    order, each flattened row-major); ``D`` is the last slice's ``stop``.
+
+    >>> cols = flat_columns(observation_keys(SoccerConfig()))
+    >>> cols["local_map"], cols["feature_state"], cols["steps"]
+    (slice(0, 36, None), slice(36, 37, None), slice(46, 47, None))
+    """
+    out, start = {}, 0
+    for r in keys:
+        n = math.prod(r.shape)
+        out[r.key] = slice(start, start + n)
+        start += n
+    return out
+
+
+def flat_bounds(keys: Sequence[ObservationKey]) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(low, high)`` float32 ``[D]``: the rows' bounds flattened and concatenated."""
+    lo, hi = zip(*(r.bounds() for r in keys))
+    return (torch.cat([b.reshape(-1) for b in x]).to(torch.float32) for x in (lo, hi))
+
+
+def flatten(obs: dict[str, torch.Tensor], keys: Sequence[ObservationKey]) -> torch.Tensor:
+    """The flat observation ``[N, D]`` float32 of ``{key: [N, *shape]}``: each key flattened,
+    cast to float32 (bool -> 0.0/1.0) and concatenated in the keys' order."""
+    n = obs[keys[0].key].shape[0]
+    return torch.cat([obs[r.key].reshape(n, -1).to(torch.float32) for r in keys], dim=-1)
 
 
 def num_actions(level: str, behaviours: Sequence[str]) -> int:
@@ -129,6 +194,8 @@ def observation_rst() -> str:
     """The observation table as reStructuredText (for the adapters' docstrings)."""
     rows = [(f"``{r.key}``", str(["N", *r.shape]).replace("'", ""), str(r.dtype).removeprefix("torch."), r.unit or "-", r.meaning + (" (``SoccerEnv(monitor=False)`` leaves it out)" if r.optional else ""))
             for r in observation_keys(SoccerConfig())]
+    rows.append(("``observation``", "[N, D]", "float32", "-", "only with ``flat_observation=True``: every key above in this "
+                 "order, flattened and cast to float32 (D = 47; 40 with ``monitor=False``)"))
     head = ("key", "shape", "dtype", "unit", "meaning")
     widths = [max(len(x[k]) for x in [head, *rows]) for k in range(4)]
     rule = "  ".join("=" * w for w in widths) + "  " + "=" * 40

@@ -39,7 +39,7 @@ def test_check_env_specs(level, monitor):
     check_env_specs(env)
     td = env.rollout(7, break_when_any_done=False)
     assert td["next", "local_map"].shape == (4, 7, 9, 4)
-    assert td["next", "feature_state"].shape == (4, 7)
+    assert td["next", "feature_state"].shape == (4, 7, 1)  # [N, T, 1]: a trailing dim like every key
     assert ("next", "monitor") in td.keys(True) if monitor else ("next", "monitor") not in td.keys(True)
     steps = td["next", "steps"]
     if level == "primitive":
