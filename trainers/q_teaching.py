@@ -15,9 +15,10 @@ The learner steps the TorchRL env ``SoccerEnv(level="behaviour")`` through Tenso
 feature state changes. Lessons run side by side (the teacher does not read Q), and so do the
 trials of phases 2 and 4 (Q is frozen): learner p's trial j is field ``p * trials + j``.
 
-Metrics go to ``metrics.csv`` through :class:`fuzzyrl.runs.MetricsWriter`, not TorchRL's
-``CSVLogger``: that one appends to one file per scalar and cannot drop the rows written after
-the last checkpoint, so a killed and resumed run would hold duplicated rows. Checkpoints are
+Metrics go to ``metrics.csv`` through :class:`fuzzyrl.runs.MetricsWriter`, one row per unit,
+which a resumed run cuts to its checkpoint; ``logger=csv`` (or another TorchRL logger) mirrors
+them, their step the unit (:mod:`fuzzyrl.loggers`: TorchRL's ``CSVLogger`` only appends, so its
+files are rebuilt from ``metrics.csv`` on resume and hold no duplicated rows). Checkpoints are
 written after every unit (teaching, each demonstration block, each autonomous episode); each
 unit reseeds the simulator and exploration from (seed, unit), so a resumed run ends with the
 same tables and results as an uninterrupted one.
@@ -39,8 +40,9 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
-from fuzzyrl.config import ConfigError, check_memory, check_range
+from fuzzyrl.config import ConfigError, check_choice, check_memory, check_range
 from fuzzyrl.envs.legged.config import RewardConfig
+from fuzzyrl.loggers import LOGGERS, check_logger
 from fuzzyrl.runs import RunDir, atomic_write_text, load_checkpoint, save_checkpoint
 from fuzzyrl.tabular_q import QLambdaParams, TabularQ
 from fuzzyrl.td import greedy, q_learning_replay
@@ -101,6 +103,9 @@ class Config:
     """(testing) stop after this many checkpointed units, as a killed run would; 0 = run to the end"""
     plots: bool = True
     """write the PNG plots"""
+    logger: str = "none"
+    """TorchRL logger that mirrors metrics.csv, step = unit (fuzzyrl.loggers): 'none', 'csv'
+    (logs/q_teaching/scalars/, exact on resume), 'tensorboard', 'wandb' or 'mlflow'"""
     threads: int = 1
     """torch threads"""
     device: str = "cpu"
@@ -120,6 +125,7 @@ class Config:
         for s in self.q_states:
             check_range("q_states[]", s, 0, S - 1)
         check_range("stop_after", self.stop_after, 0)
+        check_choice("logger", self.logger, LOGGERS)
         check_range("threads", self.threads, 1, 1024)
 
     def world(self):
@@ -143,7 +149,9 @@ fields (measured about 35 kB at the defaults)"""
 
 def validate(config: Config) -> None:
     """Everything the run will need, checked before it starts: the lesson file (if any) reads and
-    fits the world, and the learners fit :data:`fuzzyrl.config.MEMORY_BUDGET_BYTES`."""
+    fits the world, the learners fit :data:`fuzzyrl.config.MEMORY_BUDGET_BYTES`, and the logger's
+    package is installed."""
+    check_logger("logger", config.logger)
     check_memory("learners", config.learners, LEARNER_BYTES * config.trials_per_play / 6, what="learners")
     check_memory("trials_per_play", config.trials_per_play, config.learners * LEARNER_BYTES / 6, what="trials")
     if config.lessons:
@@ -305,15 +313,15 @@ def train(config: Config, run: RunDir) -> dict:
         rec[f"{ph}_scored"] = torch.zeros(P, E, dtype=torch.bool)
     unit = 0
     ck = run.checkpoint_path()
+    metrics = run.metrics(logger=config.logger, exp_name="q_teaching", step="unit", skip=("episode",))
     if ck.is_file():  # resume
         state = load_checkpoint(ck, map_location=config.device)
         learner.load_state_dict(state["learner"])
         rec, unit = state["records"], state["unit"]
-        run.metrics().truncate(lambda row: int(row["unit"]) <= unit)
+        metrics.truncate(lambda row: int(row["unit"]) <= unit)
         print(f"resumed after unit {unit}")
     else:  # a fresh start (also after a kill before the first checkpoint)
-        run.metrics().reset()
-    metrics = run.metrics()
+        metrics.reset()
     units = 3 + E
     bar = tqdm(total=units, initial=unit, desc="P2 protocol", unit="unit", mininterval=2.0)
 
@@ -391,6 +399,7 @@ def train(config: Config, run: RunDir) -> dict:
     if unit < units:
         done_unit(demo("after", 2 + E))
     bar.close()
+    metrics.close()
     summary = summarize(config, rec)
     atomic_write_text(run.path / "results.json", json.dumps(summary, indent=1))
     atomic_write_text(run.path / "results.md", results_table(config, summary))
