@@ -291,7 +291,7 @@ def _rank2_update(c_inv: Tensor, a: Tensor, ca: Tensor, u: Tensor, cu: Tensor) -
 
 def sogp_insert(state: SOGPState, x: Tensor, y: Tensor, lengthscale: Tensor, noise: Tensor, *,
                 mask: Tensor | None = None, novelty_threshold: float = 0.0,
-                inplace: bool = False) -> tuple[SOGPState, SOGPInsertInfo]:
+                inplace: bool = False, backend: str = "auto") -> tuple[SOGPState, SOGPInsertInfo]:
     """Add one point to each of ``P`` models (eq 7-10), removing the lowest-score one past capacity.
 
     A model below capacity stores the point in slot ``count``. A full model scores its ``S``
@@ -308,14 +308,36 @@ def sogp_insert(state: SOGPState, x: Tensor, y: Tensor, lengthscale: Tensor, noi
         mask: ``[P]`` bool, models that take the point (default all).
         novelty_threshold: skip points whose latent variance is below this.
         inplace: update ``state``'s tensors in place (no copy of ``c_inv``) and return them.
+        backend: ``"auto"`` (the fused native CPU kernel of :mod:`fuzzyrl.gp.native` where it
+            runs: CPU tensors of one dtype, nothing that requires grad, a contiguous state;
+            else torch), ``"torch"``, or ``"native"`` (``ValueError`` saying why where it cannot
+            run, ``RuntimeError`` if the kernel did not build). Same decisions and slots; the
+            values agree to rounding (see :mod:`fuzzyrl.gp.native`).
 
     Returns:
         ``(new_state, info)`` with :class:`SOGPInsertInfo`.
     """
+    if backend not in ("auto", "torch", "native"):
+        raise ValueError(f"backend: must be 'auto', 'torch' or 'native', got {backend!r}")
     basis, targets, alpha, c_inv, count = state
     if not inplace:
         basis, targets, alpha, c_inv = basis.clone(), targets.clone(), alpha.clone(), c_inv.clone()
         count = count.clone()
+    if backend != "torch":
+        from . import native  # lazy: the kernel builds on first use
+
+        st = SOGPState(basis, targets, alpha, c_inv, count)
+        why = native.unsupported(st, x, y, lengthscale, noise, mask)
+        if why is None and not all(t.is_contiguous() for t in st):
+            why = "the state's tensors are not contiguous (the kernel updates them in place)"
+        if why is None and torch.compiler.is_compiling():
+            why = "torch.compile traces the torch path"
+        if why is not None and backend == "native":
+            raise ValueError(f"backend='native' cannot run this insert: {why}")
+        if why is None and (backend == "native" or native.native_available(warn=True)):
+            inserted, removed, slot, var_new = native.sogp_insert_native_(
+                st, x, y, lengthscale, noise, mask, novelty_threshold)
+            return st, SOGPInsertInfo(inserted=inserted, removed=removed, slot=slot, variance=var_new)
     n_models, cap, _ = basis.shape
     dtype = c_inv.dtype
     ar, slots = _arange(n_models, c_inv.device), _arange(cap, c_inv.device)

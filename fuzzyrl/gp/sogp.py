@@ -15,6 +15,12 @@ no Python branch per model. Buffers (checkpointed with the module): ``basis [*P,
 ``targets [*P, S, O]``, ``alpha [*P, S, O]`` (``= Q targets``), ``c_inv [*P, S, S]``,
 ``count [*P]``.
 
+Backends. On the CPU an insert runs by default as one fused C pass per model
+(:mod:`fuzzyrl.gp.native`: kernel vector, ``Q k`` from the upper triangle, scores, decision and
+the folded rank-2 update, one read and one write of ``Q``); on CUDA, where the kernel did not
+build (``FUZZYRL_GP_NATIVE=0``, no compiler) or with ``backend="torch"`` it runs as torch ops.
+Both make the same decisions; the values agree to rounding.
+
 Numerical health. Rounding moves ``Q`` away from ``C^-1`` over many rank-2 updates. Every
 ``health_every`` inserts the module checks ``max |C Q - I|`` on ``health_rows`` rows (cycling
 through the slots, ``O(rows S^2)``) and recomputes ``Q`` and ``alpha`` by Cholesky for the
@@ -81,6 +87,9 @@ class SparseOnlineGP(GPHyperparameters):
         health_tol: refresh a model when the check exceeds this (default 1e-8 for float64,
             1e-3 for float32).
         validate: check inputs on every call (shapes, finite values; one host sync per call).
+        backend: the insert's update: ``"auto"`` (the fused native C kernel of
+            :mod:`fuzzyrl.gp.native` on the CPU where it built, else torch; torch on CUDA),
+            ``"torch"`` or ``"native"`` (see :func:`~fuzzyrl.gp.functional.sogp_insert`).
     """
 
     def __init__(self, input_dim: int, output_dim: int = 1, *, capacity: int = 900,
@@ -88,7 +97,7 @@ class SparseOnlineGP(GPHyperparameters):
                  novelty_threshold: float = 0.0, health_every: int = 256, health_rows: int = 4,
                  health_tol: float | None = None, validate: bool = True,
                  noise_floor: float = 1e-6, dtype: torch.dtype = torch.float32,
-                 device=None) -> None:
+                 device=None, backend: str = "auto") -> None:
         if isinstance(capacity, bool) or not isinstance(capacity, int) or capacity < 1:
             raise ValueError(f"capacity must be an integer >= 1, got {capacity!r}")
         if not isinstance(output_dim, int) or output_dim < 1:
@@ -102,6 +111,8 @@ class SparseOnlineGP(GPHyperparameters):
                 f"capacity: {capacity} basis points x {models} models need {nbytes / 2**30:.4g} GiB "
                 f"(two [S, S] matrices each), more than the {MEMORY_BUDGET / 2**30:g} GiB allowed"
             )
+        if backend not in ("auto", "torch", "native"):
+            raise ValueError(f"backend must be 'auto', 'torch' or 'native', got {backend!r}")
         if not (novelty_threshold >= 0.0):
             raise ValueError(f"novelty_threshold must be >= 0, got {novelty_threshold!r}")
         if not isinstance(health_every, int) or health_every < 0:
@@ -119,6 +130,7 @@ class SparseOnlineGP(GPHyperparameters):
         self.health_tol = (1e-8 if dtype == torch.float64 else 1e-3) if health_tol is None \
             else float(health_tol)
         self.validate = validate
+        self.backend = backend
         self._inserts = 0
         self._health_cursor = 0
         self.refreshes = 0  # models refreshed by the automatic health check (a diagnostic)
@@ -193,7 +205,7 @@ class SparseOnlineGP(GPHyperparameters):
             self.state(), x.reshape(p, d).to(self.basis.dtype),
             y.reshape(p, o).to(self.basis.dtype),
             ls, s2, mask=None if mask is None else mask.reshape(p),
-            novelty_threshold=self.novelty_threshold, inplace=True)
+            novelty_threshold=self.novelty_threshold, inplace=True, backend=self.backend)
         self._load(st)
         self._inserts += 1
         if self.health_every and self._inserts % self.health_every == 0:
