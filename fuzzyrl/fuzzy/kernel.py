@@ -20,6 +20,23 @@ Two backends run the same packed controller:
 ``backend="auto"`` (the default) picks native on the CPU when it compiled and loaded
 (``FUZZYRL_FUZZY_NATIVE=0`` disables it), else Warp; CUDA always runs Warp.
 
+The Warp backend has builds (``build=``, :data:`BUILDS`):
+
+* ``"generic"`` -- one kernel for every controller: sizes, tables and parameters read from the
+  packed arrays, per-sample memberships, strengths and heights in a global scratch buffer;
+* ``"static"`` -- a kernel generated for this controller (:mod:`.kernel_codegen`): sizes and
+  the shared rule structure compiled in, straight-line code with every intermediate in
+  registers (no scratch), each member's parameters and tables read from memory at compile-time
+  offsets. ``refresh()`` after new parameters or consequents keeps the compiled kernel;
+* ``"baked"`` -- as static, and a single controller's parameters and tables are compiled in as
+  literals too (a population's are read, as in static). A ``refresh()`` that changes a single
+  controller's parameters compiles a new kernel (about a second on CUDA; cached on disk);
+* ``"baked_fast"`` -- baked with CUDA fast math (approximate division and exp).
+
+``build="auto"`` (the default) is ``"baked"`` on CUDA and ``"generic"`` on the CPU (where each
+new controller's compile would cost seconds and the native backend is the fast path). The
+results agree with the generic kernel to float rounding (bit for bit on the CPU in the tests).
+
 Warp is imported when this module is imported, never by ``import fuzzyrl``.
 """
 
@@ -31,14 +48,16 @@ import torch
 import warp as wp
 from torch import Tensor
 
+from . import kernel_codegen, native
 from . import membership as mf
-from . import native
 from .controller import FuzzyController
 
-__all__ = ["ControllerKernel", "BACKENDS"]
+__all__ = ["ControllerKernel", "BACKENDS", "BUILDS"]
 
 _MODES = {"weighted_average": 0, "singleton_coa": 1, "centroid": 2}
 BACKENDS = ("auto", "warp", "native")
+BUILDS = ("auto", "generic", "static", "baked", "baked_fast")
+_F_FIELDS = ("ea", "esr", "ecr", "ed", "esf", "ecf", "gm", "gs", "y", "val", "plan")
 _SMALL = 64  # batches up to this many samples get preallocated buffers (the control-step path)
 
 
@@ -201,6 +220,9 @@ class ControllerKernel:
             :mod:`fuzzyrl.fuzzy.native`, CPU only: SIMD over samples, and a direct ctypes call
             for control steps) or ``"auto"`` (native on the CPU when it compiled and loaded,
             else Warp). :attr:`backend` says which one runs.
+        build: the Warp backend's build, one of :data:`BUILDS` (see the module docstring):
+            ``"auto"`` (baked on CUDA, generic on the CPU), ``"generic"``, ``"static"``,
+            ``"baked"`` or ``"baked_fast"``. :attr:`build` says which one runs.
 
     ``__call__(x: [*P, *B, I]) -> [*P, *B, O]`` (no gradients; float32, or float64 for a float64
     controller on the native backend); :meth:`step` is the same without the copy of the result,
@@ -208,7 +230,11 @@ class ControllerKernel:
     """
 
     def __init__(
-        self, controller: FuzzyController, device: torch.device | str | None = None, backend: str = "auto"
+        self,
+        controller: FuzzyController,
+        device: torch.device | str | None = None,
+        backend: str = "auto",
+        build: str = "auto",
     ):
         if not isinstance(controller, FuzzyController):
             raise TypeError(
@@ -221,6 +247,8 @@ class ControllerKernel:
             raise ValueError("ControllerKernel supports the exact centroid only (centroid='exact')")
         if backend not in BACKENDS:
             raise ValueError(f"backend: {backend!r} is not one of {', '.join(map(repr, BACKENDS))}")
+        if build not in BUILDS:
+            raise ValueError(f"build: {build!r} is not one of {', '.join(map(repr, BUILDS))}")
         self.controller = controller
         self.device = torch.device(device) if device is not None else controller.default.device
         self._cuda = self.device.type == "cuda"
@@ -229,6 +257,11 @@ class ControllerKernel:
         if backend == "auto":
             backend = "native" if self.device.type == "cpu" and native.native_available(warn=True) else "warp"
         self.backend = backend
+        if build != "auto" and build != "generic" and backend != "warp":
+            raise ValueError(f"build: {build!r} is a Warp build; the {backend!r} backend has none (use 'auto')")
+        if build == "auto":
+            build = "baked" if backend == "warp" and self._cuda else "generic"
+        self.build = build
         self._native_lib = native.library() if backend == "native" else None  # raises with the reason
         if backend == "warp":
             from fuzzyrl.warp_util import init, warp_device
@@ -238,11 +271,15 @@ class ControllerKernel:
         params_dtype = controller.input_sets.params.dtype
         self._dtype = torch.float64 if backend == "native" and params_dtype == torch.float64 else torch.float32
         self._launch_cache: dict[torch.Size, tuple] = {}
+        self._streams: dict[int, object] = {}
         self.refresh()
 
     @torch.no_grad()
     def refresh(self) -> None:
-        """Re-read the controller's parameters (after a GA step, an optimiser step, ...)."""
+        """Re-read the controller's parameters (after a GA step, an optimiser step, ...).
+
+        A ``baked`` single controller whose parameters changed gets a new kernel (compiled
+        once per distinct controller and process; Warp caches it on disk)."""
         c = self.controller
         dev, dt = self.device, self._dtype
         P = c.batch_shape
@@ -315,17 +352,59 @@ class ControllerKernel:
             return
         self._ip_wp, self._fp_wp = wp.from_torch(self._ip), wp.from_torch(self._fp)
         self._scratch_per = n_in * n_sets + n_rules + n_out * n_terms
+        self._kernel = _infer
+        if self.build == "generic":
+            return
+        # a specialised build: the controller's sizes and structure (and, for a single
+        # controller with build="baked*", its parameters) compiled into the kernel
+        cons = order_np = None
+        i_parts = []
+        if mode != 0:
+            cons = c.consequents.reshape(n_pop, n_rules, n_out).to(torch.int32).cpu()
+            i_parts.append(cons.reshape(n_pop, -1))
+        if mode == 2:
+            order_np = order.to(torch.int32).cpu().reshape(n_pop, -1)
+            i_parts.append(order_np)
+        bk_ip = torch.cat(i_parts, -1) if i_parts else torch.zeros(n_pop, 1, dtype=torch.int32)
+        spec = kernel_codegen.BakedSpec(
+            n_in=n_in, n_sets=n_sets, n_rules=n_rules, n_out=n_out, n_terms=n_terms, n_int=n_int,
+            n_lines=n_lines, n_pop=n_pop, mode=mode, use_min=c.tnorm == "min",
+            ant=c.antecedents.cpu().numpy(), gauss=gauss.reshape(n_in, n_sets).numpy().astype(bool),
+            rule_weights=c.rule_weights.detach().float().cpu().numpy(), default=c.default.detach().float().cpu().numpy(),
+            member_f=f_block.numpy(), f_index=dict(zip(_F_FIELDS, f_off)), fb0=shared_f.numel(),
+            f_stride=f_block.shape[-1], rw0=0, def0=n_rules,
+            cons=None if cons is None else cons.numpy(), order=None if order_np is None else order_np.numpy(),
+            ib0=0, i_stride=bk_ip.shape[-1], i_order=n_rules * n_out,
+            inline=self.build.startswith("baked"),
+        )
+        self._source = kernel_codegen.kernel_source(spec)
+        self._kernel = kernel_codegen.baked_kernel(self._source, fast_math=self.build.endswith("_fast"))
+        self._bk_ip = bk_ip.reshape(-1).to(dev).contiguous()
+        self._bk_ip_wp = wp.from_torch(self._bk_ip)
 
     def _stream(self):
-        return wp.stream_from_torch(torch.cuda.current_stream(self.device)) if self.device.type == "cuda" else None
+        if not self._cuda:
+            return None
+        ts = torch.cuda.current_stream(self.device)
+        hit = self._streams.get(ts.cuda_stream)  # one Warp wrapper per torch stream
+        if hit is None:
+            hit = self._streams[ts.cuda_stream] = wp.stream_from_torch(ts)
+        return hit
 
-    def _launch(self, x: Tensor, n_per: int, total: int, record: bool):
-        scratch = torch.empty(total * self._scratch_per, device=self.device)
+    def _launch(self, x: Tensor, n_per: int, total: int, record: bool, want_fired: bool = True):
         out = torch.empty(total * self._n_out, device=self.device)
-        fired = torch.empty(total, device=self.device, dtype=torch.int32)
-        inputs = [wp.from_torch(x.reshape(-1)), n_per, self._ip_wp, self._fp_wp, wp.from_torch(scratch),
-                  wp.from_torch(out), wp.from_torch(fired)]
-        cmd = wp.launch(_infer, dim=total, inputs=inputs, device=self._wp_device, stream=self._stream(), record_cmd=record)
+        if self._kernel is _infer:
+            scratch = torch.empty(total * self._scratch_per, device=self.device)
+            fired = torch.empty(total, device=self.device, dtype=torch.int32)
+            inputs = [wp.from_torch(x.reshape(-1)), n_per, self._ip_wp, self._fp_wp, wp.from_torch(scratch),
+                      wp.from_torch(out), wp.from_torch(fired)]
+        else:  # no scratch; ``fired`` written only when asked for
+            scratch = None
+            fired = torch.empty(total if want_fired else 1, device=self.device, dtype=torch.int32)
+            inputs = [wp.from_torch(x.reshape(-1)), n_per, self._fp_wp, self._bk_ip_wp, wp.from_torch(out),
+                      wp.from_torch(fired), int(want_fired)]
+        cmd = wp.launch(self._kernel, dim=total, inputs=inputs, device=self._wp_device, stream=self._stream(),
+                        record_cmd=record)
         return cmd, (scratch, out, fired)
 
     def _check(self, x: Tensor) -> tuple[torch.Size, int]:
@@ -394,8 +473,10 @@ class ControllerKernel:
         xin = torch.empty(x.shape, device=self.device) if small else x.detach().to(self.device, torch.float32).contiguous()
         if small:
             xin.copy_(x.detach())
-        cmd, (_, out, fired) = self._launch(xin, n_per, total, record=small)
-        out, fired = out.view(*lead, self._n_out), fired.view(lead)
+        want_fired = want_fired or small  # a recorded launch serves infer() too
+        cmd, (_, out, fired) = self._launch(xin, n_per, total, record=small, want_fired=want_fired)
+        out = out.view(*lead, self._n_out)
+        fired = fired.view(lead) if fired.numel() == total else None
         if small:
             self._launch_cache[x.shape] = (xin, cmd, out, fired)
             cmd.launch(stream=self._stream())
@@ -410,7 +491,7 @@ class ControllerKernel:
         """``x: [*P, *B, I] -> [*P, *B, O]`` (no gradients)."""
         out = self._run(x, want_fired=False)[0]
         small = x.shape in self._launch_cache  # a small batch's result is the cached buffer
-        return out.clone() if small or self.backend == "warp" else out
+        return out.clone() if small else out
 
     def step(self, x: Tensor) -> Tensor:
         """The control-loop call: like ``__call__`` but returns the kernel's own output buffer.
