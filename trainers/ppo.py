@@ -166,7 +166,6 @@ def _truncate_logs(run: RunDir, last_frame: int | None) -> None:
 
 
 # ---------------------------------------------------------------------------------- env
-ESCAPE_BONUS = 10.0  # MazeEscapeTask's bonus: a step reward above half of it is an escape
 SOCCER_OBJECTS = 3  # ball, target goal, own goal: the rows of local_map the MLPs read
 
 
@@ -292,13 +291,18 @@ def _sim_state(env):
     return {n: getattr(st, n) for n in st.tensor_fields()} if hasattr(st, "tensor_fields") else {}
 
 
-def episode_stats(data, wheeled: bool) -> dict:
-    """Returns of the episodes that ended in ``data [N, T]`` and, wheeled, their escape share."""
+def episode_stats(data, env) -> dict:
+    """Returns of the episodes that ended in ``data [N, T]`` and how many succeeded: ``escapes``
+    (wheeled) or ``goals`` (soccer: the robot's target goal fell)."""
     done = data["next", "done"].squeeze(-1)
     ret = data["next", "episode_reward"].squeeze(-1)[done]
     out = {"episodes": int(done.sum()), "return_mean": float(ret.mean()) if ret.numel() else float("nan")}
-    if wheeled:
-        out["escapes"] = int((data["next", "reward"].squeeze(-1) > ESCAPE_BONUS / 2).sum())
+    reward = data["next", "reward"].squeeze(-1)
+    ended = data["next", "terminated"].squeeze(-1)
+    if hasattr(env.base_env, "task"):
+        out["escapes"] = int((ended & (reward > env.base_env.task.escape_bonus / 2)).sum())
+    else:
+        out["goals"] = int((ended & (reward > env.base_env.sim.config.rewards.goal / 2)).sum())
     return out
 
 
@@ -375,7 +379,7 @@ def train(config: Config, run: RunDir) -> dict:
         # LOGGING
         lo = torch.tensor(losses).mean(0).tolist()
         row = dict(iteration=it, frames=it * config.frames_per_batch, wall_s=round(time.perf_counter() - t0, 3),
-                   **episode_stats(data, config.env == "wheeled"), reward_per_step=float(data["next", "reward"].mean()),
+                   **episode_stats(data, env), reward_per_step=float(data["next", "reward"].mean()),
                    loss_objective=lo[0], loss_critic=lo[1], loss_entropy=lo[2],
                    loss=lo[0] + lo[1] + lo[2])
         metrics.write(row)
@@ -411,7 +415,14 @@ def results_table(summary: dict) -> str:
              "| deterministic evaluation | value |", "|---|---|",
              f"| episodes | {ev['episodes']} |", f"| return (mean ± sd) | {ev['return_mean']:.2f} ± {ev['return_sd']:.2f} |"]
     if "escape_rate" in ev:
-        lines += [f"| escaped | {ev['escape_rate']:.0%} |", f"| collided | {ev['collision_rate']:.0%} |"]
+        lines += [f"| escaped | {ev['escape_rate']:.0%} |", f"| collided | {ev['collision_rate']:.0%} |",
+                  f"| steps to escape (escaped robots) | {ev['escape_steps']:.0f} |",
+                  f"| distance to the goal: start, closest (m) | {ev['goal_start_m']:.2f}, {ev['goal_closest_m']:.2f} |"]
+    if "scored_rate" in ev:
+        lines += [f"| scored | {ev['scored_rate']:.0%} |", f"| own goals | {ev['own_goal_rate']:.0%} |",
+                  f"| steps to a goal (scored) | {ev['goal_steps']:.0f} |",
+                  f"| ball reached | {ev['ball_reached_rate']:.0%} |",
+                  f"| closest to the ball (m) | {ev['ball_closest_m']:.2f} |"]
     return "\n".join(lines) + "\n"
 
 
@@ -437,24 +448,68 @@ def _load_actor(run: RunDir, config: Config, env):
 def evaluate(run: RunDir, config: Config, map: str | None = None) -> dict:
     """The checkpoint's actor, deterministic (the controller's own output, the mode for soccer), one
     episode of up to ``episode_steps`` per robot from ``eval_envs`` fresh random starts (seed + 1)."""
-    from torchrl.envs.utils import ExplorationType, set_exploration_type
-
     if map is not None:
         config = Config(**{**config.__dict__, "map": map})
     env = make_env(config, config.eval_envs, config.seed + 1)
-    actor = _load_actor(run, config, env)
+    return evaluate_policy(config, env, _load_actor(run, config, env))
+
+
+def _first_episode(td) -> torch.Tensor:
+    """``[N, T]`` bool: the steps of a rollout up to and including each robot's first episode end."""
+    done = td["next", "done"].squeeze(-1).long()
+    return (done.cumsum(1) - done) == 0
+
+
+def evaluate_policy(config: Config, env, policy=None) -> dict:
+    """One episode of up to ``episode_steps`` per robot of ``env`` under ``policy`` (deterministic;
+    None: uniform random actions) and what it achieved.
+
+    Wheeled: ``escape_rate``, ``collision_rate``, ``escape_steps`` (mean steps of the escaped
+    robots), ``goal_start_m`` and ``goal_closest_m`` (mean distance of the robot's centre from the
+    goal disc's centre, or the first exit box's, at the start and at its closest, from the true pose).
+    Soccer: ``scored_rate`` (the target goal fell), ``own_goal_rate``, ``goal_steps`` (mean steps to
+    a scored goal), ``ball_reached_rate`` (the robot came within kicking reach of the ball: body
+    radius + ball radius + ``kick_reach``) and ``ball_closest_m``, from the overhead monitor."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        td = env.rollout(config.episode_steps, actor, break_when_any_done=False)
-    done = td["next", "done"].squeeze(-1)  # [N, T]
-    first = (done.long().cumsum(1) - done.long()) == 0  # steps up to and including the first end
+        td = env.rollout(config.episode_steps, policy, break_when_any_done=False)
+    first = _first_episode(td)  # [N, T]
     reward = td["next", "reward"].squeeze(-1) * first
     ret = reward.sum(1)
     out = {"episodes": int(ret.numel()), "return_mean": float(ret.mean()),
            "return_sd": float(ret.std()) if ret.numel() > 1 else 0.0}
+    ended = td["next", "terminated"].squeeze(-1) & first
+    steps = first.sum(1).float()  # [N] steps of the first episode
+
+    def mean_where(x, m):
+        return float(x[m].mean()) if bool(m.any()) else float("nan")
+
     if config.env == "wheeled":
-        escaped = (reward > ESCAPE_BONUS / 2).any(1)
+        sim = env.base_env.sim
+        bonus = env.base_env.task.escape_bonus
+        escaped = (ended & (reward > bonus / 2)).any(1)
         bumped = (td["next", "bumper"].squeeze(-1) & first).any(1)
-        out.update(escape_rate=float(escaped.float().mean()), collision_rate=float(bumped.float().mean()))
+        goal = sim.model.goals  # [N, 3]
+        exits = sim.model.map_exits[sim.model.map_id.long(), 0]  # [N, 4] first exit box
+        target = torch.where(goal[:, 2:] > 0, goal[:, :2], 0.5 * (exits[:, :2] + exits[:, 2:]))
+        d = (td["next", "pose"][..., :2] - target[:, None]).norm(dim=-1)  # [N, T]
+        d0 = (td["pose"][:, 0, :2] - target).norm(dim=-1)
+        out.update(escape_rate=float(escaped.float().mean()), collision_rate=float(bumped.float().mean()),
+                   escape_steps=mean_where(steps, escaped), goal_start_m=float(d0.mean()),
+                   goal_closest_m=float(torch.where(first, d, torch.inf).amin(1).clamp(max=d0).mean()))
+    else:
+        cfg = env.base_env.sim.config
+        goal_reward = cfg.rewards.goal
+        scored = (ended & (reward > goal_reward / 2)).any(1)
+        own = (ended & (reward < -goal_reward / 2)).any(1)
+        mon = td["next", "monitor"]  # [N, T, 7]: robot x, y, theta, ball x, y, vx, vy
+        d = (mon[..., 0:2] - mon[..., 3:5]).norm(dim=-1)
+        closest = torch.where(first, d, torch.inf).amin(1)
+        reach = cfg.robot.radius + cfg.ball.radius + cfg.robot.kick_reach
+        out.update(scored_rate=float(scored.float().mean()), own_goal_rate=float(own.float().mean()),
+                   goal_steps=mean_where(steps, scored), ball_reached_rate=float((closest <= reach).float().mean()),
+                   ball_closest_m=float(closest.mean()))
     return out
 
 
