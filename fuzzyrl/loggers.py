@@ -3,13 +3,14 @@
 Every trainer writes its metrics rows to ``metrics.csv`` through :class:`fuzzyrl.runs.MetricsWriter`;
 that file stays the source of truth (it is what the plots, ``fuzzyrl sweep`` and the resume logic
 read). With ``logger`` other than ``none``, the writer also mirrors each row to a TorchRL logger
-(:func:`torchrl.record.loggers.get_logger`), built lazily at the first row, under
-``<run>/logs/<exp_name>/``::
+(:func:`torchrl.record.loggers.get_logger`), built lazily at the first row, under ``<run>/logs/``
+(``exp_name`` is the trainer's name)::
 
     logs/<exp_name>/scalars/<name>.csv     logger=csv: "step,value" lines, one file per column
     logs/<exp_name>/events.out.tfevents.*  logger=tensorboard
-    logs/<exp_name>/...                    logger=wandb (offline files of the W&B run)
-    logs/mlruns/...                        logger=mlflow (a file store at ``file://<run>/logs``)
+    logs/wandb/...                         logger=wandb: W&B's run files (W&B project "fuzzyrl", run
+                                           name <exp_name>; set WANDB_MODE=offline to keep it local)
+    logs/...                               logger=mlflow: an MLflow file store at ``file://<run>/logs``
 
 What is mirrored (:meth:`MetricsLogger.scalars`): every column of the row whose text in
 ``metrics.csv`` reads as a finite number (``True`` / ``False`` read as 1 / 0), except the step
@@ -30,7 +31,8 @@ or starts it afresh (:meth:`~fuzzyrl.runs.MetricsWriter.reset`). TorchRL's logge
   in a new one (TorchRL's ``TensorboardLogger`` does not pass SummaryWriter's ``purge_step``);
 * ``wandb`` and ``mlflow``: nothing is removed or rewritten; a resume starts a new W&B / MLflow run
   (TorchRL's resume of a W&B run needs the logger's own saved state, which the checkpoints do not
-  hold), and rows after the checkpoint appear twice across the two.
+  hold), and rows after the checkpoint appear twice across the two. (Neither package is installed
+  on the development box; these two paths are TorchRL's, untried here.)
 
 So ``csv`` is the one TorchRL logger whose files are exact under kill and resume; the five
 learning trainers default to ``none`` (their run directories are byte-identical to those made
@@ -51,6 +53,7 @@ the key, before any run directory is made.
 >>> m.truncate(lambda row: int(row["step"]) <= 10)
 >>> (d / "logs/demo/scalars/loss.csv").read_text()
 '10,0.5\\n'
+>>> import shutil; shutil.rmtree(d)
 """
 
 from __future__ import annotations
@@ -91,8 +94,8 @@ def make_logger(kind: str, log_dir: str | Path, exp_name: str):
     from torchrl.record.loggers import get_logger
 
     Path(log_dir).mkdir(parents=True, exist_ok=True)
-    if kind == "wandb":  # its files in the run directory, not ./wandb
-        return get_logger(kind, str(log_dir), exp_name, wandb_kwargs={"save_dir": str(log_dir), "project": exp_name})
+    if kind == "wandb":  # W&B's files go to log_dir/wandb/
+        return get_logger(kind, str(log_dir), exp_name, wandb_kwargs={"project": "fuzzyrl"})
     return get_logger(kind, str(log_dir), exp_name)
 
 

@@ -15,6 +15,28 @@ is the simulated time up to the start of that stretch (backing up included).
 
 Choices where P4 is silent are marked (choice) in :class:`Config` and explained in
 :mod:`fuzzyrl.algorithms.tbf_ensemble.ensemble`.
+
+Why the simulator is stepped directly (the loop in :func:`train`), not through a TorchRL
+``Collector`` on :class:`~fuzzyrl.envs.WheeledEnv` (the TorchRL env around the same
+:class:`WheeledSim`, with the same :class:`WallFollowTask` for its reward):
+
+* the ensemble is not a policy: ``TbfEnsemble.observe`` *learns* while it classifies (Fuzzy ART
+  categories are created or their weights updated at every step), and ``TbfEnsemble.record``
+  learns from the step's reward right after it (Tbf tables, U gate, mutation, the growing voting
+  subset), so acting and learning are one step of the learner, not a policy followed by a loss;
+* only some robots move each step: a run that is backing up waits (its time is counted) and one
+  that has learned stops, so the step is ``sim.step(wheels, mask=deciding)``; TorchRL's
+  ``env.step`` steps every robot of the batch;
+* a mistake is not the end of an episode: the reward is -1 and :class:`Driver` puts the robot back
+  along its own recorded path (``sim.set_pose``), where ``WheeledEnv`` would reset it to a start
+  pose; the learner's episodes (a mistake or ``ensemble.episode_steps`` records) are its own;
+* learning happens inside every step, so there is no batch of frames for a loss: the TensorDicts
+  a Collector gathers would be built and thrown away.
+
+:func:`evaluate` runs the same loop with the ensembles frozen (backing up after a mistake as in
+training). TorchRL pieces used: the ``logger`` key mirrors ``metrics.csv`` to a TorchRL logger
+(:mod:`fuzzyrl.loggers`). The ensemble is not wrapped as a TorchRL actor (:mod:`fuzzyrl.actors`
+says why).
 """
 
 from __future__ import annotations
@@ -32,6 +54,7 @@ from fuzzyrl.algorithms.tbf_ensemble.ensemble import (
     scale_inputs,
 )
 from fuzzyrl.config import ConfigError, check_choice, check_list, check_memory, check_range
+from fuzzyrl.loggers import LOGGERS, check_logger
 from fuzzyrl.runs import RunDir, atomic_write_text, load_checkpoint, save_checkpoint
 
 from .checks import check_wheeled_map, check_wheeled_maps
@@ -98,6 +121,9 @@ class Config:
     """write the PNG plots at the end of training"""
     log_every: int = 100
     """steps between metrics rows"""
+    logger: str = "none"
+    """TorchRL logger that mirrors metrics.csv (fuzzyrl.loggers): 'none', 'csv' (logs/ensemble_tbf/scalars/,
+    exact on resume), 'tensorboard', 'wandb' or 'mlflow'"""
     checkpoint_every: int = 2000
     """steps between checkpoints (resumable)"""
     threads: int = 1
@@ -127,6 +153,7 @@ class Config:
         check_range("seed", self.seed, 0, 2**31 - 1)
         check_range("threads", self.threads, 1, 1024)
         check_range("log_every", self.log_every, 1)
+        check_choice("logger", self.logger, LOGGERS)
         check_range("checkpoint_every", self.checkpoint_every, 1)
         check_range("trajectory_runs", self.trajectory_runs, 0)
         check_range("eval_minutes", self.eval_minutes, 0.0, low_open=True)
@@ -141,7 +168,8 @@ def run_bytes(config: Config) -> float:
 
 def validate(config: Config) -> None:
     """Everything the run will need, checked before it starts: the maps load, and the runs and
-    the recorded paths fit :data:`fuzzyrl.config.MEMORY_BUDGET_BYTES`."""
+    the recorded paths fit :data:`fuzzyrl.config.MEMORY_BUDGET_BYTES`, and the logger's package is installed."""
+    check_logger("logger", config.logger)
     K = min(config.trajectory_runs, config.runs)
     check_memory("runs", config.runs, run_bytes(config), what="runs")
     check_memory("max_minutes", config.max_minutes, 60 / 0.3 * K * 13, fixed_bytes=config.runs * run_bytes(config),
@@ -265,6 +293,7 @@ def train(config: Config, run: RunDir) -> dict:
     curves = {"mistakes": [], "categories": [], "subset": []}  # per-run values at each log row
     start = 0
     ck = run.checkpoint_path()
+    metrics = run.metrics(logger=config.logger, exp_name="ensemble_tbf")
     if ck.is_file():  # resume
         state = load_checkpoint(ck, map_location=config.device)
         learner.load_state_dict(state["learner"])
@@ -274,11 +303,10 @@ def train(config: Config, run: RunDir) -> dict:
         start, curves = state["step"], state["curves"]
         n = min(steps, state["trajectory"].shape[0])  # the budget may have been raised since
         traj[:n], traj_mistake[:n] = state["trajectory"][:n], state["trajectory_mistake"][:n]
-        run.metrics().truncate(lambda row: int(row["step"]) <= start)  # rows a killed run wrote after it
+        metrics.truncate(lambda row: int(row["step"]) <= start)  # rows a killed run wrote after it
         print(f"resumed from step {start}")
     else:  # a fresh start (also after a kill before the first checkpoint)
-        run.metrics().reset()
-    metrics = run.metrics()
+        metrics.reset()
     track = sim.model.robot.wheel_track
     bar = tqdm(range(start, steps), desc="P4 learning", unit="step", initial=start, total=steps, mininterval=2.0)
     t = start - 1
@@ -314,6 +342,7 @@ def train(config: Config, run: RunDir) -> dict:
         if all_done:
             break
     bar.close()
+    metrics.close()
     _checkpoint(run, learner, drv, sim, t + 1, traj, traj_mistake, curves)
     summary = summarize(config, learner, drv, t + 1, T)
     atomic_write_text(run.path / "results.json", json.dumps(summary, indent=1))

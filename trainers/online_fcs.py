@@ -5,6 +5,29 @@ vectorised run: ``fuzzyrl train configs/p1_complex_maze.yaml``. A grid of GA par
 (``pm x pc x length_factor``) times ``seeds`` makes the population, so P1's parameter sweeps are
 one batch too. The learning cycle is :class:`fuzzyrl.algorithms.online_fcs.learner.OnlineFCS`; this file wires it
 to the simulator, logs, checkpoints, evaluates, plots and exports.
+
+Why the simulator is stepped directly (:func:`learning_step`), not through a TorchRL ``Collector``
+on :class:`~fuzzyrl.envs.WheeledEnv` (the TorchRL env around the same :class:`WheeledSim`):
+
+* the learner is not a policy. Before each command, ``OnlineFCS.react`` runs P1's on-line cycle on
+  the last step's events (a collision ends a trial and scores it, picks the next candidate rule
+  base, stores or recalls long-term memory, gives a situation up) and puts robots back at their
+  situation's start point, SB (``sim.set_pose``): it writes the world's state between steps, which
+  a Collector's ``policy(td)`` then ``env.step(td)`` has no place for;
+* the commands depend on the learner's phase: while backing up it replays the wheel speeds of its
+  short-term memory negated and in reverse, and ``OnlineFCS.record`` stores the speeds the
+  simulator executed (``sim.state.wheel``, clipped to the motors), not the action it was given;
+* there are no episodes and no resets: a collision starts backing up, where ``WheeledEnv``'s
+  maze-escape task terminates the robot and TorchRL would reset it to a start pose; each learner
+  stops on its own (escaped, ``stop=first_solve``, ``max_generations``) and then stands still;
+* learning happens inside every step, one event at a time, so there is no batch of frames for a
+  loss: the TensorDicts a Collector gathers would be built and thrown away.
+
+:func:`evaluate` steps the simulator too: each frozen controller's robot stops at its first contact
+or escape and keeps its final state for the success, collision and path numbers (an env would
+reset it). TorchRL pieces used: the ``logger`` key mirrors ``metrics.csv`` to a TorchRL logger
+(:mod:`fuzzyrl.loggers`); the learned HFLC is a TorchRL policy on ``WheeledEnv`` through
+:func:`fuzzyrl.actors.fuzzy_actor` (and ``trainers/ppo.py`` fine-tunes ``p1_hflc`` with a ``Collector``).
 """
 
 from __future__ import annotations
@@ -28,6 +51,7 @@ from fuzzyrl.algorithms.online_fcs import (
 )
 from fuzzyrl.algorithms.online_fcs.hflc import set_learned_consequents_
 from fuzzyrl.config import ConfigError, check_choice, check_list, check_memory, check_range
+from fuzzyrl.loggers import LOGGERS, check_logger
 from fuzzyrl.runs import RunDir, atomic_write_text, load_checkpoint, save_checkpoint
 
 from .checks import check_wheeled_map, check_wheeled_maps
@@ -115,6 +139,9 @@ class Config:
     does it later; many small sweep trials run faster without)"""
     log_every: int = 1000
     """steps between metrics rows"""
+    logger: str = "none"
+    """TorchRL logger that mirrors metrics.csv (fuzzyrl.loggers): 'none', 'csv' (logs/online_fcs/scalars/,
+    exact on resume), 'tensorboard', 'wandb' or 'mlflow'"""
     checkpoint_every: int = 5000
     """steps between checkpoints (resumable)"""
     threads: int = 1
@@ -136,6 +163,7 @@ class Config:
         check_range("eval_steps", self.eval_steps, 1)
         check_range("trajectory_learners", self.trajectory_learners, 0)
         check_range("log_every", self.log_every, 1)
+        check_choice("logger", self.logger, LOGGERS)
         check_range("checkpoint_every", self.checkpoint_every, 1)
         check_range("threads", self.threads, 1, 1024)
         total = len(self.grid()) * self.seeds
@@ -159,7 +187,9 @@ class Config:
 def validate(config: Config) -> None:
     """Everything the run will need, checked before it starts (``fuzzyrl train`` calls this
     before it makes the run directory): training and evaluation maps load, and the learners,
-    the recorded paths and the evaluation robots fit :data:`fuzzyrl.config.MEMORY_BUDGET_BYTES`."""
+    the recorded paths and the evaluation robots fit :data:`fuzzyrl.config.MEMORY_BUDGET_BYTES`,
+    and the logger's package is installed."""
+    check_logger("logger", config.logger)
     P = len(config.members())
     K = min(config.trajectory_learners, P)
     check_memory("seeds", P, LEARNER_BYTES, what="learners")
@@ -251,17 +281,17 @@ def train(config: Config, run: RunDir) -> dict:
     hflc, learner = build_learner(config, sim.model.robot, P, members)
     start_step, traj = 0, []
     ck = run.checkpoint_path()
+    metrics = run.metrics(logger=config.logger, exp_name="online_fcs")
     if ck.is_file():  # resume
         state = load_checkpoint(ck, map_location=config.device)
         learner.load_state_dict(state["learner"])
         for name, value in state["sim"].items():
             getattr(sim.state, name).copy_(value)
         start_step, traj = state["step"], list(state["trajectory"].unbind(0)) if state["trajectory"].numel() else []
-        run.metrics().truncate(lambda row: int(row["step"]) <= start_step)  # rows after the checkpoint
+        metrics.truncate(lambda row: int(row["step"]) <= start_step)  # rows after the checkpoint
         print(f"resumed from step {start_step}")
     else:  # a fresh start (also after a kill before the first checkpoint): no rows from before
-        run.metrics().reset()
-    metrics = run.metrics()
+        metrics.reset()
     K = min(config.trajectory_learners, P)
     first_solve = config.stop == "first_solve"
     bar = tqdm(range(start_step, config.steps), desc="P1 learning", unit="step", initial=start_step, total=config.steps,
@@ -290,6 +320,7 @@ def train(config: Config, run: RunDir) -> dict:
         if bool(done.all()):
             break
     bar.close()
+    metrics.close()
     _checkpoint(run, learner, sim, t + 1, traj)
     summary = summarize(config, learner, t + 1)
     atomic_write_text(run.path / "results.json", json.dumps(summary, indent=1))
@@ -329,7 +360,9 @@ def _stats(values: list[float]) -> dict:
 
 def summarize(config: Config, learner: OnlineFCS, steps: int) -> dict:
     """``results.json``: totals, per-cell and per-learner numbers. A learner's ``escape_minutes``
-    is the simulated time of its escape, or ``None`` (JSON null) if it never escaped."""
+    is the simulated time of its escape, or ``None`` (JSON null) if it never escaped; its
+    ``gave_up`` counts the situations it ended unsolved after ``fcs.give_up_after`` generations
+    (the total ``gave_up`` is over all learners, the other totals over those that succeeded)."""
     changed = learner.rules_changed()
     escaped = learner.escape_step >= 0
     ok = escaped if config.stop == "escape" else learner.solved > 0
@@ -346,7 +379,7 @@ def summarize(config: Config, learner: OnlineFCS, steps: int) -> dict:
         cells.append(dict(pm=pm, pc=pc, length_factor=lf, solved=len(g), of=len(mine), generations=_stats(g)))
     learners = [dict(learner=ids[i], success=bool(ok[i]), escaped=bool(escaped[i]), generations=gens[i],
                      ltm_hits=int(learner.ltm_hits[i]), ltm_trials=int(learner.ltm_trials[i]),
-                     situations=int(learner.situations[i]),
+                     situations=int(learner.situations[i]), gave_up=int(learner.gave_up[i]),
                      escape_minutes=float(learner.escape_step[i]) * 0.1 / 60 if bool(escaped[i]) else None,
                      **{f"rules_{n}": int(changed[n][i]) for n in changed})
                 for i in range(learner.P)]
@@ -357,6 +390,7 @@ def summarize(config: Config, learner: OnlineFCS, steps: int) -> dict:
         "generations": _stats([x["generations"] for x in good]),
         **{f"rules_{n}": _stats([x[f"rules_{n}"] for x in good]) for n in changed},
         "ltm_hits": _stats([x["ltm_hits"] for x in good]),
+        "gave_up": _stats([x["gave_up"] for x in learners]),
         "escape_minutes": _stats([x["escape_minutes"] for x in good if x["escaped"]]),
         "cells": cells, "learners": learners,
     }
@@ -375,13 +409,14 @@ def results_table(summary: dict) -> str:
     for n in P1_LEARNED:
         lines.append(f"| rules changed, {n} | {_fmt(summary['rules_' + n])} |")
     lines += [f"| LTM hits | {_fmt(summary['ltm_hits'])} |",
+              f"| situations given up (fcs.give_up_after), all learners | {_fmt(summary['gave_up'])} |",
               f"| simulated minutes to escape | {_fmt(summary['escape_minutes'])} |", ""]
     if summary["learners_total"] <= 40:
-        lines += ["| learner | success | GA generations | situations | LTM hits | OA / LWF / RWF rules changed |",
-                  "|---|---|---|---|---|---|"]
+        lines += ["| learner | success | GA generations | situations | given up | LTM hits | OA / LWF / RWF rules changed |",
+                  "|---|---|---|---|---|---|---|"]
         for x in summary["learners"]:
             lines.append(f"| {x['learner']} | {'yes' if x['success'] else 'no'} | {x['generations']} | {x['situations']} | "
-                         f"{x['ltm_hits']} | {x['rules_obstacle_avoidance']} / {x['rules_left_wall_following']} / "
+                         f"{x['gave_up']} | {x['ltm_hits']} | {x['rules_obstacle_avoidance']} / {x['rules_left_wall_following']} / "
                          f"{x['rules_right_wall_following']} |")
         lines.append("")
     if len(summary["cells"]) > 1:
@@ -491,6 +526,7 @@ def sweep_rows(config: Config, results: dict) -> list[dict]:
         rows.append(dict(id=x["learner"], cell={"fcs.pm": pm, "fcs.pc": pc, "fcs.length_factor": lf},
                          success=x["success"], generations_solved=x["generations"] if x["success"] else None,
                          generations=x["generations"], situations=x["situations"], ltm_hits=x["ltm_hits"],
+                         gave_up=x.get("gave_up"),
                          escape_minutes=x["escape_minutes"] if x["escaped"] else None))
     return rows
 

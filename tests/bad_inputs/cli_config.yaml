@@ -82,6 +82,8 @@ cases:
   - {id: p0-population-range, kind: cli, args: [train, p0_smoke, "ga.population=1000000000"], match: "ga\\.population: 1000000000 is not in \\[2, 100000\\]"}
   - {id: p0-population-memory, kind: cli, args: [train, p0_smoke, "ga.population=100000", "ga.trials=1000"], match: "ga\\.population: 100000 individuals need about .* at most \\d+"}
   - {id: p0-checkpoint-every-zero, kind: cli, args: [train, p0_smoke, "checkpoint_every=0"], match: "checkpoint_every: 0 is not in \\[1, inf\\)"}
+  - {id: p1-logger-choice, kind: cli, args: [train, p1_smoke, "logger=tensorbord"], match: "logger: 'tensorbord' is not one of 'none', 'csv', 'tensorboard', 'wandb', 'mlflow'"}
+  - {id: p2-logger-number, kind: cli, args: [train, p2_teaching, "logger=1"], match: "logger: '1' is not one of 'none', 'csv'"}
   # --- run directories: resume, eval, export
   - {id: resume-not-a-run, kind: cli, args: [train, --resume, nowhere], match: "nowhere is not a run directory \\(no config\\.yaml\\)"}
   - {id: extend-without-resume, kind: cli, args: [train, p1_smoke, --extend], match: "--extend: only with --resume RUN"}
