@@ -64,6 +64,7 @@ from fuzzyrl.ga import (
     mask_invalid_fitness,
     valid_quadruples,
 )
+from fuzzyrl.loggers import LOGGERS, check_logger
 from fuzzyrl.rng import KeyedRNG
 from fuzzyrl.runs import RunDir, atomic_write_text, load_checkpoint, save_checkpoint
 
@@ -119,6 +120,10 @@ class Config:
     """simulator noise (P0: Gaussian noise on motion and state variables)"""
     checkpoint_every: int = 10
     """generations between GA checkpoints"""
+    logger: str = "none"
+    """TorchRL logger that mirrors metrics.csv (fuzzyrl.loggers): 'none', 'csv' (logs/approach_ball/scalars/,
+    exact on resume: fuzzy_q/payoff per episode, ga_main/max_fitness per generation, ...), 'tensorboard',
+    'wandb' or 'mlflow'"""
     plots: bool = True
     """write the PNG figures"""
     threads: int = 1
@@ -144,6 +149,7 @@ class Config:
         check_range("fsm_fields", self.fsm_fields, 0, 10**7)
         check_range("fsm_steps", self.fsm_steps, 1, 10**7)
         check_range("checkpoint_every", self.checkpoint_every, 1)
+        check_choice("logger", self.logger, LOGGERS)
         check_range("seed", self.seed, 0, 2**31 - 1)
         n = len(self.rings) * self.directions * len(self.headings)
         for k, c in enumerate(self.figure_cells):
@@ -479,7 +485,8 @@ def fsm_compare(config: Config, flc, consequents) -> dict:
 # ------------------------------------------------------------------------------ train
 def validate(config: Config) -> None:
     """The robots of the GA (``ga.runs x ga.population x ga.trials``), of the evaluations and of
-    the FSM comparison fit :data:`fuzzyrl.config.MEMORY_BUDGET_BYTES`."""
+    the FSM comparison fit :data:`fuzzyrl.config.MEMORY_BUDGET_BYTES`, and the logger's package is installed."""
+    check_logger("logger", config.logger)
     ga = config.ga
     cells = len(config.rings) * config.directions * len(config.headings)
     check_memory("ga.population", ga.population, ga.runs * ga.trials * ROBOT_BYTES, what="individuals")
@@ -489,11 +496,16 @@ def validate(config: Config) -> None:
                  * ga.trials * ROBOT_BYTES, what="generations")
 
 
-def _resume_metrics(run: RunDir) -> None:
-    """``metrics.csv`` cut to what the checkpoints hold: structure-learning rows if its
-    checkpoint is there, then each GA's rows up to its checkpoint's generation (nothing at all
-    without a structure checkpoint), so a resumed run writes no row twice."""
-    m = run.metrics()
+def _metrics_step(row) -> str:
+    """The step of a metrics row for the TorchRL logger: the episode of a structure-learning row,
+    the generation of a GA row."""
+    return row["episode"] if row["phase"] == "fuzzy_q" else row["generation"]
+
+
+def _resume_metrics(run: RunDir, m) -> None:
+    """``metrics.csv`` (``m``, and its logger) cut to what the checkpoints hold: structure-learning
+    rows if its checkpoint is there, then each GA's rows up to its checkpoint's generation (nothing
+    at all without a structure checkpoint), so a resumed run writes no row twice."""
     if not run.checkpoint_path("structure").is_file():
         m.reset()
         return
@@ -506,8 +518,10 @@ def _resume_metrics(run: RunDir) -> None:
 
 def train(config: Config, run: RunDir) -> dict:
     torch.manual_seed(config.seed)
-    _resume_metrics(run)
-    metrics = run.metrics()
+    # the TorchRL logger's scalars are <phase>/<column> (the index columns are its steps)
+    metrics = run.metrics(logger=config.logger, exp_name="approach_ball", step=_metrics_step, group="phase",
+                          skip=("stage", "episode", "generation"))
+    _resume_metrics(run, metrics)
     t0 = time.time()
     G = config.ga.runs
     # ALGO LOGIC: structure learning (fuzzy Q, backup updating)
@@ -530,6 +544,7 @@ def train(config: Config, run: RunDir) -> dict:
     other = "increments" if config.ga.parametrization == "raw" else "raw"
     if config.compare_increments:
         ga_runs[other] = parameter_learning(config, run, q, other, metrics, "other")
+    metrics.close()
     main = ga_runs[config.ga.parametrization]
     tuned = ab_controller(consequents=consequents, batch_shape=(G,))
     set_quadruples(tuned, main["best_quads"])
