@@ -26,6 +26,13 @@ Actors (the critic is always an MLP):
   (wheeled only).
 * ``mlp``: a ``tanh`` MLP of two hidden layers.
 
+Evaluation (``results.json``, ``fuzzyrl eval RUN [--map NAME]``): the deterministic actor, one
+episode per robot from ``eval_envs`` fresh random starts: the return, and wheeled the escape and
+collision rates, the steps to escape and the distance to the goal at the start and at its closest;
+soccer the scored, own-goal and ball-reached rates. The README's comparison is
+``benchmarks/ppo_compare.py`` over ``configs/ppo_escape_*.yaml`` (Hoffmann's benchmark, 512-step
+episodes: an escape there takes about 400 steps) and ``configs/ppo_soccer_*.yaml``.
+
 The trained deterministic policy is exported (``policy/actor.pt``, TorchScript taking the
 concatenated observation keys; ``policy/actor.pt2``, ``torch.export``).
 """
@@ -170,7 +177,10 @@ SOCCER_OBJECTS = 3  # ball, target goal, own goal: the rows of local_map the MLP
 
 
 def make_env(config: Config, num_envs: int, seed: int):
-    """The env with ``RewardSum`` (episode returns) and, for soccer, ``local_map`` flattened to [N, 36]."""
+    """The env with ``RewardSum`` (episode returns) and, for soccer, ``local_map`` flattened to [N, 36].
+
+    Start options are passed explicitly (wheeled: a random start pose of the map with
+    ``start_jitter``; soccer: the ``"random"`` start box, no jitter), so the envs' defaults may change."""
     from torchrl.envs import FlattenObservation, RewardSum, TransformedEnv
 
     if config.env == "wheeled":
@@ -183,7 +193,7 @@ def make_env(config: Config, num_envs: int, seed: int):
     from fuzzyrl.envs.legged.config import SoccerConfig
 
     env = SoccerEnv(SoccerConfig(max_steps=config.episode_steps), num_envs=num_envs, level="primitive",
-                    seed=seed, device=config.device)
+                    start="random", jitter=0.0, seed=seed, device=config.device)
     return TransformedEnv(env, FlattenObservation(-2, -1, in_keys=["local_map"])).append_transform(RewardSum())
 
 

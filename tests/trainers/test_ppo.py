@@ -32,6 +32,7 @@ def exported_actions_match(run_path, tmp_path):
     from fuzzyrl.runs import RunDir
     from fuzzyrl.trainers import ppo
 
+    run_path, tmp_path = run_path.resolve(), tmp_path.resolve()
     config = load_config(ppo.Config, str(run_path / "config.yaml"))
     torch.manual_seed(0)
     env = ppo.make_env(config, 4, 123)
