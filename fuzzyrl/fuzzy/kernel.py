@@ -73,6 +73,17 @@ _H_EA, _H_ESR, _H_ECR, _H_ED, _H_ESF, _H_ECF, _H_GM, _H_GS, _H_Y, _H_VAL, _H_PLA
 _HEADER = 32
 
 
+try:  # the ctypes struct of a Warp array argument (private; set on recorded launches)
+    from warp._src.types import array_t as _ArrayCtype
+except ImportError:  # older Warp
+    from warp.types import array_t as _ArrayCtype
+
+
+def _array_ctype(t: Tensor) -> _ArrayCtype:
+    """The Warp kernel argument of a contiguous 1-D-viewable float32 or int32 tensor."""
+    return _ArrayCtype(data=t.data_ptr(), grad=0, ndim=1, shape=(t.numel(),), strides=(t.element_size(),))
+
+
 @wp.func
 def _level(t: float, lo: float, inv_span: float, du: float, a1: float, a2: float) -> float:
     f = wp.clamp((t - lo) * inv_span, 0.0, 1.0)
@@ -271,6 +282,7 @@ class ControllerKernel:
         params_dtype = controller.input_sets.params.dtype
         self._dtype = torch.float64 if backend == "native" and params_dtype == torch.float64 else torch.float32
         self._launch_cache: dict[torch.Size, tuple] = {}
+        self._large_cache: dict[tuple, object] = {}
         self._streams: dict[int, object] = {}
         self.refresh()
 
@@ -346,6 +358,7 @@ class ControllerKernel:
         self._n_in, self._n_out = n_in, n_out
         self._n_pop = n_pop
         self._launch_cache.clear()
+        self._large_cache.clear()
         if self.backend == "native":
             self._block = native.block_size(self._native_lib, self._ip, dt)
             self._native_fn = self._native_lib.infer[dt]
@@ -406,6 +419,34 @@ class ControllerKernel:
         cmd = wp.launch(self._kernel, dim=total, inputs=inputs, device=self._wp_device, stream=self._stream(),
                         record_cmd=record)
         return cmd, (scratch, out, fired)
+
+    def _launch_large(self, x: Tensor, n_per: int, total: int, want_fired: bool) -> tuple[Tensor, Tensor]:
+        """A large batch: fresh output buffers, launched through a launch recorded per batch size
+        with its array arguments replaced (``wp.from_torch`` and ``wp.launch`` cost tens of
+        microseconds per call; this costs a few)."""
+        generic = self._kernel is _infer
+        key = (total, n_per, want_fired or generic)
+        cmd = self._large_cache.get(key)
+        if cmd is None:
+            cmd, (_, out, fired) = self._launch(x, n_per, total, record=True, want_fired=want_fired)
+            cmd.launch(stream=self._stream())
+            if len(self._large_cache) >= 8:
+                self._large_cache.pop(next(iter(self._large_cache)))
+            self._large_cache[key] = cmd
+            return out, fired
+        out = torch.empty(total * self._n_out, device=self.device)
+        fired = torch.empty(total if key[2] else 1, device=self.device, dtype=torch.int32)
+        cmd.set_param_at_index_from_ctype(0, _array_ctype(x))
+        if generic:
+            scratch = torch.empty(total * self._scratch_per, device=self.device)  # freed stream-ordered
+            cmd.set_param_at_index_from_ctype(4, _array_ctype(scratch))
+            cmd.set_param_at_index_from_ctype(5, _array_ctype(out))
+            cmd.set_param_at_index_from_ctype(6, _array_ctype(fired))
+        else:
+            cmd.set_param_at_index_from_ctype(4, _array_ctype(out))
+            cmd.set_param_at_index_from_ctype(5, _array_ctype(fired))
+        cmd.launch(stream=self._stream())
+        return out, fired
 
     def _check(self, x: Tensor) -> tuple[torch.Size, int]:
         P = self.batch_shape
@@ -471,9 +512,11 @@ class ControllerKernel:
             return x.new_zeros(*lead, self._n_out), x.new_zeros(lead, dtype=torch.int32)
         small = total <= _SMALL
         xin = torch.empty(x.shape, device=self.device) if small else x.detach().to(self.device, torch.float32).contiguous()
-        if small:
-            xin.copy_(x.detach())
-        want_fired = want_fired or small  # a recorded launch serves infer() too
+        if not small:
+            out, fired = self._launch_large(xin, n_per, total, want_fired)
+            return out.view(*lead, self._n_out), (fired.view(lead) if fired.numel() == total else None)
+        xin.copy_(x.detach())
+        want_fired = True  # a recorded launch serves infer() too
         cmd, (_, out, fired) = self._launch(xin, n_per, total, record=small, want_fired=want_fired)
         out = out.view(*lead, self._n_out)
         fired = fired.view(lead) if fired.numel() == total else None

@@ -66,6 +66,23 @@ def test_builds_match_generic_on_reference(variant, build):
     assert not bool(fired[0]) and out.item() == 0.0
 
 
+@pytest.mark.parametrize("build", ["generic", "baked"])
+def test_large_batches_reuse_their_recorded_launch(build):
+    """Past 64 samples a launch is recorded per batch size and replayed with new arrays: each
+    call returns its own fresh tensors, with or without ``fired``."""
+    flc = reference_controller("mamdani_centroid")
+    kernel = ControllerKernel(flc, backend="warp", build=build)
+    xs = [_x(flc, 500, seed) for seed in range(3)]
+    outs = [kernel(x) for x in xs]  # the first records, the others replay
+    for x, out in zip(xs, outs):
+        assert torch.allclose(out, flc(x), atol=2e-6)
+    assert outs[0].data_ptr() != outs[1].data_ptr()
+    for x in xs:
+        out, fired = kernel.infer(x)
+        ref = flc.infer(x)
+        assert torch.equal(fired, ref.fired) and torch.allclose(out, ref.output, atol=2e-6)
+
+
 @pytest.mark.parametrize("case", RANDOM, ids=lambda c: f"{c[0]}-{c[1]}-{c[2]}-P{len(c[3])}")
 def test_baked_matches_generic_on_random_controllers(case):
     seed, defuzz, tnorm, pop = case
