@@ -27,6 +27,7 @@ from .spaces import (
     ObservationKey,
     flat_bounds,
     flat_columns,
+    flat_mode,
     flatten,
     num_actions,
     observation_keys,
@@ -80,7 +81,8 @@ class SoccerEnv(EnvBase):
     With ``flat_observation=True`` the env also writes ``"observation" [N, D]`` float32: the
     keys above in this order, flattened and cast (``feature_state``, ``fallen`` and ``steps``
     as float 0..15, 0/1 and counts), with a ``Bounded`` spec of the concatenated bounds; the
-    per-key outputs stay. :meth:`observation_columns` gives each key's columns
+    per-key outputs stay, or go with ``flat_observation="only"`` (a rollout then stacks half
+    the bytes). :meth:`observation_columns` gives each key's columns
     (``local_map`` 0:36, ``feature_state`` 36, ``head_pan`` 37, ``fallen`` 38, ``monitor``
     39:46, ``steps`` 46; without the monitor ``steps`` is 39 and D = 40).
 
@@ -112,7 +114,8 @@ class SoccerEnv(EnvBase):
         start: start box name(s) used by resets.
         behaviours: behaviour names of the behaviour-level action set.
         monitor: include the overhead-monitor observation.
-        flat_observation: also write the flat float32 ``"observation" [N, D]`` (see above).
+        flat_observation: ``True``: also write the flat float32 ``"observation" [N, D]`` (see
+            above); ``"only"``: write it instead of the per-key outputs.
         jitter: widen start boxes by +- jitter metres (jittered plays).
         device: torch device; the simulator runs there.
         seed: noise/placement seed (default ``config.seed``).
@@ -135,7 +138,7 @@ class SoccerEnv(EnvBase):
         device: torch.device | str = "cpu",
         seed: int | None = None,
         behaviour_config: BehaviourConfig | None = None,
-        flat_observation: bool = False,
+        flat_observation: bool | str = False,
     ):
         if level not in LEVELS:
             raise ValueError(f"level: {level!r} is not one of {', '.join(LEVELS)}")
@@ -151,7 +154,8 @@ class SoccerEnv(EnvBase):
         self.start = start if isinstance(start, (str, Start)) else list(start)
         self.jitter = float(jitter)
         self.with_monitor = bool(monitor)
-        self.flat_observation = bool(flat_observation)
+        self._flat, self._per_key = flat_mode(flat_observation)
+        self.flat_observation = flat_observation
         self.behaviour_names = tuple(behaviours)
         self._beh_table = torch.tensor(behaviour_ids(self.behaviour_names), dtype=torch.int64, device=self.device)
         self._make_specs()
@@ -161,8 +165,8 @@ class SoccerEnv(EnvBase):
         N = self.sim.num_robots
         dev = self.device
         self._obs_keys = observation_keys(self.sim.config, monitor=self.with_monitor)
-        specs = {r.key: _spec(r, N, dev) for r in self._obs_keys}
-        if self.flat_observation:
+        specs = {r.key: _spec(r, N, dev) for r in self._obs_keys} if self._per_key else {}
+        if self._flat:
             lo, hi = (b.to(dev).expand(N, -1).clone() for b in flat_bounds(self._obs_keys))
             specs[FLAT_KEY] = Bounded(lo, hi, shape=lo.shape, dtype=torch.float32, device=dev)
         self.observation_spec = Composite(specs, shape=(N,), device=dev)
@@ -181,8 +185,9 @@ class SoccerEnv(EnvBase):
     def _observation(self, steps: torch.Tensor) -> dict:
         sim = self.sim
         out = observe(sim, steps, self._obs_keys)
-        if self.flat_observation:
-            out[FLAT_KEY] = flatten(out, self._obs_keys)
+        if self._flat:
+            flat = flatten(out, self._obs_keys)
+            out = {FLAT_KEY: flat} if not self._per_key else {**out, FLAT_KEY: flat}
         terminated = sim.terminated().unsqueeze(-1)
         truncated = sim.truncated().unsqueeze(-1)
         out["terminated"] = terminated

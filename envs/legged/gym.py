@@ -12,7 +12,8 @@ same as :class:`~fuzzyrl.envs.legged.env.SoccerEnv`'s, as NumPy arrays (an actio
 the table of :mod:`~fuzzyrl.envs.legged.spaces` (the ``monitor`` key is always included here).
 ``feature_state`` is a ``MultiDiscrete([16])`` of shape ``(1,)`` per robot (``(N, 1)`` batched),
 as its ``[N, 1]`` TorchRL spec; ``flat_observation=True`` adds ``"observation"``, a float32 ``Box``
-``[47]`` of every key in the table's order (:func:`~fuzzyrl.envs.legged.spaces.flat_columns`).
+``[47]`` of every key in the table's order (:func:`~fuzzyrl.envs.legged.spaces.flat_columns`),
+``"only"`` keeps that key alone.
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ from .spaces import (
     ObservationKey,
     flat_bounds,
     flat_columns,
+    flat_mode,
     flatten,
     num_actions,
     observation_keys,
@@ -46,12 +48,13 @@ from .spaces import (
 __all__ = ["SoccerVectorEnv", "SoccerGymEnv", "soccer_observation_space", "discrete_actions"]
 
 
-def soccer_observation_space(config: SoccerConfig, *, flat_observation: bool = False) -> spaces.Dict:
+def soccer_observation_space(config: SoccerConfig, *, flat_observation: bool | str = False) -> spaces.Dict:
     """The single-robot observation space (the table of :mod:`~fuzzyrl.envs.legged.spaces`;
-    with ``flat_observation`` also the float32 ``"observation"`` ``Box``)."""
+    with ``flat_observation`` also, or with ``"only"`` instead, the float32 ``"observation"`` ``Box``)."""
+    flat, per_key = flat_mode(flat_observation)
     keys = observation_keys(config)
-    out = {r.key: _space(r) for r in keys}
-    if flat_observation:
+    out = {r.key: _space(r) for r in keys} if per_key else {}
+    if flat:
         lo, hi = (b.numpy() for b in flat_bounds(keys))
         out[FLAT_KEY] = spaces.Box(lo, hi, shape=lo.shape, dtype=np.float32)
     return spaces.Dict(out)
@@ -94,7 +97,7 @@ class _Core:
 
     def __init__(self, config, num_fields, level, start, behaviours, device, seed, flat=False):
         config = config if config is not None else SoccerConfig()
-        self.flat = bool(flat)
+        self.flat, self.per_key = flat_mode(flat)
         self.n_actions = num_actions(level, behaviours)
         self.sim = SoccerSim(config, num_fields=num_fields, device=device)
         if seed is not None:
@@ -108,7 +111,8 @@ class _Core:
     def obs(self, steps: torch.Tensor) -> dict[str, np.ndarray]:
         out = observe(self.sim, steps.to(torch.int64).reshape(-1, 1), self.keys)
         if self.flat:
-            out[FLAT_KEY] = flatten(out, self.keys)
+            f = flatten(out, self.keys)
+            out = {FLAT_KEY: f} if not self.per_key else {**out, FLAT_KEY: f}
         return {k: v.cpu().numpy() for k, v in out.items()}
 
     def reseed(self, seed: int | None) -> None:
@@ -158,7 +162,7 @@ class SoccerVectorEnv(VectorEnv):
         behaviours: Sequence[str] = P2_BEHAVIOURS,
         device: torch.device | str = "cpu",
         seed: int | None = None,
-        flat_observation: bool = False,
+        flat_observation: bool | str = False,
     ):
         R = (config or SoccerConfig()).robots_per_field
         if num_envs % R:
@@ -229,7 +233,7 @@ class SoccerGymEnv(gymnasium.Env):
         start: str = "random",
         behaviours: Sequence[str] = P2_BEHAVIOURS,
         seed: int | None = None,
-        flat_observation: bool = False,
+        flat_observation: bool | str = False,
     ):
         if (config or SoccerConfig()).robots_per_field != 1:
             raise ValueError("SoccerGymEnv: robots_per_field must be 1 (use SoccerVectorEnv)")

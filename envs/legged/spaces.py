@@ -42,7 +42,7 @@ from .ids import COMMANDS, NUM_OBJECTS
 
 __all__ = [
     "LEVELS", "REACH", "SPEED", "FLAT_KEY", "ObservationKey", "observation_keys", "observe", "num_actions",
-    "observation_rst", "world_box", "flat_columns", "flat_bounds", "flatten",
+    "observation_rst", "world_box", "flat_columns", "flat_bounds", "flatten", "flat_mode",
 ]
 
 LEVELS: tuple[str, ...] = ("primitive", "behaviour")
@@ -152,6 +152,17 @@ def observation_keys(config: SoccerConfig, *, monitor: bool = True) -> tuple[Obs
 def observe(sim, steps: torch.Tensor, keys: Sequence[ObservationKey]) -> dict[str, torch.Tensor]:
     """The observation of every robot: {key: [N, *shape] tensor}; ``steps`` [N, 1] int64."""
     return {r.key: (steps if r.read is None else r.read(sim)) for r in keys}
+
+
+def flat_mode(flat_observation) -> tuple[bool, bool]:
+    """``(flat, keys)`` of an adapter's ``flat_observation`` argument: whether it writes the flat
+    ``"observation"`` and whether it keeps the per-key outputs. ``False`` (default): keys only;
+    ``True``: both; ``"only"``: the flat key alone (half the bytes a rollout stacks)."""
+    if isinstance(flat_observation, str) and flat_observation == "only":
+        return True, False
+    if isinstance(flat_observation, bool):
+        return flat_observation, True
+    raise ValueError(f"flat_observation: expected False, True or 'only', got {flat_observation!r}")
 
 
 def flat_columns(keys: Sequence[ObservationKey]) -> dict[str, slice]:

@@ -20,7 +20,8 @@ Observation
     even for one value) and float32 but ``bumper``. With ``flat_observation=True`` one more key,
     ``"observation" [N, D]`` float32, holds all of them in that order, flattened and cast
     (``bumper`` 0.0/1.0), with a ``Bounded`` spec of the concatenated bounds; the per-key
-    outputs stay (both are written every step). :meth:`WheeledEnv.observation_columns` gives
+    outputs stay (both are written every step), or go with ``flat_observation="only"`` (a
+    rollout then stacks half the bytes: see benchmarks/results/env_flat_observation_2026-12-22.md). :meth:`WheeledEnv.observation_columns` gives
     each key's columns (P1: ``sonar`` 0:7, ``beacon`` 7:10, ``bumper`` 10, ``pose`` 11:14,
     ``odometry`` 14; D = 15). Bounds: hard for ranges, angles, visibility and odometry (at most
     ``max_steps`` steps of driving), an envelope from the env's maps for positions and the
@@ -88,6 +89,7 @@ from .spaces import (
     episode_bounds,
     flat_bounds,
     flat_columns,
+    flat_mode,
     flatten,
     observation_keys,
     observe,
@@ -131,7 +133,7 @@ class WheeledEnv(EnvBase):
         start: str = ENV_START,
         jitter: tuple[float, float] = ENV_JITTER,
         stagger: bool = False,
-        flat_observation: bool = False,
+        flat_observation: bool | str = False,
         map_id=None,
         cull: bool = True,
         device: str | torch.device = "cpu",
@@ -158,7 +160,8 @@ class WheeledEnv(EnvBase):
         self.max_steps = int(max_steps)
         self.jitter = tuple(float(v) for v in jitter)
         self.stagger = bool(stagger)
-        self.flat_observation = bool(flat_observation)
+        self._flat, self._per_key = flat_mode(flat_observation)
+        self.flat_observation = flat_observation
         self._make_specs()
 
     # ---- specs (rendered from the table in .spaces) ----------------------------------------
@@ -167,8 +170,8 @@ class WheeledEnv(EnvBase):
         dev = self.device
         box, path = episode_bounds(self.sim.model, self.max_steps)
         self._keys = observation_keys(self.sim.model.layout, box=box, path=path)
-        specs = {k.key: _spec(k, N, dev) for k in self._keys}
-        if self.flat_observation:
+        specs = {k.key: _spec(k, N, dev) for k in self._keys} if self._per_key else {}
+        if self._flat:
             low, high = flat_bounds(self._keys)
             D = low.numel()
             specs[FLAT_KEY] = Bounded(
@@ -193,8 +196,11 @@ class WheeledEnv(EnvBase):
 
     def _observation(self) -> dict[str, torch.Tensor]:
         out = observe(self._keys, self.sim.state)
-        if self.flat_observation:
-            out[FLAT_KEY] = flatten(out, self._keys)
+        if self._flat:
+            flat = flatten(out, self._keys)
+            if not self._per_key:
+                return {FLAT_KEY: flat}
+            out[FLAT_KEY] = flat
         return out
 
     def observation_columns(self) -> dict[str, slice]:
@@ -280,8 +286,13 @@ class WheeledEnv(EnvBase):
             if isinstance(robots, int)
             else list(robots)
         )
-        poses = rollout.get(("next", "pose"))[idx]  # [K, T, 3]
-        first = rollout.get("pose")[idx][:, :1]
+        def pose(td):  # [N, T, 3]: the "pose" key, or its columns of the flat observation
+            if "pose" in td.keys():
+                return td.get("pose")
+            return td.get(FLAT_KEY)[..., self.observation_columns()["pose"]]
+
+        poses = pose(rollout.get("next"))[idx]  # [K, T, 3]
+        first = pose(rollout)[idx][:, :1]
         traj = torch.cat([first, poses], dim=1).transpose(0, 1)  # [T+1, K, 3]
         m = int(self.sim.model.map_id[idx[0]])
         kw.setdefault("labels", [f"robot {i}" for i in idx])

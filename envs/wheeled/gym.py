@@ -13,7 +13,8 @@ Observations are a ``spaces.Dict`` of ``Box`` spaces with the keys, shapes, boun
 :class:`~fuzzyrl.envs.wheeled.env.WheeledEnv`: both adapters render the table in
 :mod:`~fuzzyrl.envs.wheeled.spaces` (one key per sensor group, ``beacon``, ``bumper`` (bool),
 ``pose``, ``odometry``; with ``flat_observation=True`` also ``"observation"``, a float32
-``Box`` ``[D]`` of all of them in that order, :meth:`WheeledVectorEnv.observation_columns`).
+``Box`` ``[D]`` of all of them in that order, :meth:`WheeledVectorEnv.observation_columns`;
+``"only"``: that key alone).
 Starts, jitter and ``stagger`` are those of ``WheeledEnv`` (default: a keyed random start pose
 per episode, jitter (0.05 m, 0.3 rad); ``start="cycle", jitter=(0, 0)`` for the old ones); a
 reset without ``reset_mask`` is the full reset that ``stagger`` acts on.
@@ -47,6 +48,7 @@ from .spaces import (
     episode_bounds,
     flat_bounds,
     flat_columns,
+    flat_mode,
     flatten,
     observation_keys,
     observe,
@@ -84,10 +86,13 @@ def wheel_speeds(actions, num_envs: int, device) -> torch.Tensor:
     return torch.as_tensor(a.reshape(num_envs, 2), device=device)
 
 
-def _observation(keys: list[ObservationKey], sim: WheeledSim, flat: bool = False) -> dict[str, np.ndarray]:
+def _observation(
+    keys: list[ObservationKey], sim: WheeledSim, flat: bool = False, per_key: bool = True
+) -> dict[str, np.ndarray]:
     obs = observe(keys, sim.state)
     if flat:
-        obs[FLAT_KEY] = flatten(obs, keys)
+        f = flatten(obs, keys)
+        obs = {FLAT_KEY: f} if not per_key else {**obs, FLAT_KEY: f}
     return {name: v.cpu().numpy() for name, v in obs.items()}
 
 
@@ -112,7 +117,7 @@ class WheeledVectorEnv(VectorEnv):
         start: str = ENV_START,
         jitter: tuple[float, float] = ENV_JITTER,
         stagger: bool = False,
-        flat_observation: bool = False,
+        flat_observation: bool | str = False,
         map_id=None,
         device: str | torch.device = "cpu",
     ):
@@ -134,12 +139,13 @@ class WheeledVectorEnv(VectorEnv):
         self.max_steps = int(max_steps)
         self.jitter = jitter
         self.stagger = bool(stagger)
-        self.flat_observation = bool(flat_observation)
+        self._flat, self._per_key = flat_mode(flat_observation)
+        self.flat_observation = flat_observation
         self.num_envs = int(num_envs)
         box, path = episode_bounds(self.sim.model, self.max_steps)
         self._keys = observation_keys(self.sim.model.layout, box=box, path=path)
-        obs_spaces = {k.key: _space(k) for k in self._keys}
-        if self.flat_observation:
+        obs_spaces = {k.key: _space(k) for k in self._keys} if self._per_key else {}
+        if self._flat:
             low, high = (b.numpy() for b in flat_bounds(self._keys))
             obs_spaces[FLAT_KEY] = spaces.Box(low, high, shape=low.shape, dtype=np.float32)
         self.single_observation_space = spaces.Dict(obs_spaces)
@@ -150,8 +156,11 @@ class WheeledVectorEnv(VectorEnv):
         self._device = self.sim.model.device
 
     def observation_columns(self) -> dict[str, slice]:
-        """``{key: slice}``: each key's columns in ``"observation"`` (``flat_observation=True``)."""
+        """``{key: slice}``: each key's columns in ``"observation"`` (``flat_observation``)."""
         return flat_columns(self._keys)
+
+    def _obs(self) -> dict[str, np.ndarray]:
+        return _observation(self._keys, self.sim, self._flat, self._per_key)
 
     def reset(
         self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None
@@ -191,7 +200,7 @@ class WheeledVectorEnv(VectorEnv):
             self._prev_done[:] = False
         else:
             self._prev_done[mask] = False
-        return _observation(self._keys, self.sim, self.flat_observation), {}
+        return self._obs(), {}
 
     def step(self, actions):
         a = wheel_speeds(actions, self.num_envs, self._device)
@@ -211,7 +220,7 @@ class WheeledVectorEnv(VectorEnv):
         terminated[prev] = False
         truncated[prev] = False
         self._prev_done = terminated | truncated
-        return _observation(self._keys, self.sim, self.flat_observation), reward, terminated, truncated, {}
+        return self._obs(), reward, terminated, truncated, {}
 
     def close_extras(self, **kwargs):
         pass
@@ -238,7 +247,7 @@ class WheeledGymEnv(gym.Env):
         vec.sim.step(a)
         reward, terminated = vec.task.evaluate(vec.sim.model, vec.sim.state)
         truncated = (vec.sim.state.step >= vec.max_steps) & ~terminated
-        obs = _observation(vec._keys, vec.sim, vec.flat_observation)
+        obs = vec._obs()
         return (
             {k: v[0].copy() for k, v in obs.items()},
             float(reward[0]),

@@ -76,6 +76,7 @@ __all__ = [
     "flat_columns",
     "flat_bounds",
     "flatten",
+    "flat_mode",
     "FLAT_KEY",
     "POSE_MARGIN",
 ]
@@ -267,6 +268,17 @@ def observe(keys: list[ObservationKey], state: State) -> dict[str, torch.Tensor]
 
 
 # ---- the flat observation ------------------------------------------------------------------
+def flat_mode(flat_observation) -> tuple[bool, bool]:
+    """``(flat, keys)`` of an adapter's ``flat_observation`` argument: whether it writes the flat
+    ``"observation"`` and whether it keeps the per-key outputs. ``False`` (default): keys only;
+    ``True``: both; ``"only"``: the flat key alone (half the bytes a rollout stacks)."""
+    if isinstance(flat_observation, str) and flat_observation == "only":
+        return True, False
+    if isinstance(flat_observation, bool):
+        return flat_observation, True
+    raise ValueError(f"flat_observation: expected False, True or 'only', got {flat_observation!r}")
+
+
 def flat_columns(keys: Sequence[ObservationKey]) -> dict[str, slice]:
     """``{key: slice}``: the columns of each key in the flat observation ``[N, D]`` (the keys'
     order, each flattened row-major); ``D`` is the last slice's ``stop``.

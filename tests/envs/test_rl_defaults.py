@@ -240,3 +240,33 @@ def test_rollouts_stay_inside_the_bounds(name):
     env = WheeledEnv(name, num_envs=8, max_steps=60, flat_observation=True)
     td = env.rollout(60, lambda td: td.set("action", torch.full((8, 2), 0.3)), break_when_any_done=False)
     assert env.observation_spec["observation"].is_in(td["next", "observation"][:, -1])
+
+
+def test_flat_observation_only(tmp_path):
+    from torchrl.envs.utils import check_env_specs
+
+    from fuzzyrl.envs import SoccerEnv
+    from fuzzyrl.envs.legged import p0_config
+    from fuzzyrl.envs.legged.gym import SoccerVectorEnv
+
+    both = WheeledEnv("p1_complex", num_envs=4, flat_observation=True)
+    only = WheeledEnv("p1_complex", num_envs=4, flat_observation="only")
+    assert set(only.observation_spec.keys()) == {"observation"}
+    torch.manual_seed(0)
+    a = both.rollout(8, break_when_any_done=False)
+    torch.manual_seed(0)
+    b = only.rollout(8, break_when_any_done=False)
+    assert torch.equal(a["next", "observation"], b["next", "observation"]) and ("next", "pose") not in b.keys(True)
+    check_env_specs(only)
+    assert only.save_trajectory_png(tmp_path / "t.png", b, robots=2).stat().st_size > 10_000
+    vec = WheeledVectorEnv("p1_complex", num_envs=2, flat_observation="only")
+    obs, _ = vec.reset(seed=0)
+    assert list(obs) == ["observation"] and vec.observation_space.contains(obs)
+    soccer = SoccerEnv(p0_config(), num_envs=2, flat_observation="only")
+    check_env_specs(soccer)
+    assert set(soccer.observation_spec.keys()) == {"observation"}
+    obs, _ = SoccerVectorEnv(2, config=p0_config(), flat_observation="only").reset(seed=0)
+    assert list(obs) == ["observation"] and obs["observation"].shape == (2, 47)
+    for bad in ("yes", 1.0, None):
+        with pytest.raises(ValueError, match="flat_observation"):
+            WheeledEnv("p1_complex", num_envs=1, flat_observation=bad)
