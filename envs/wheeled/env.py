@@ -21,9 +21,10 @@ Observation
     ``"observation" [N, D]`` float32, holds all of them in that order, flattened and cast
     (``bumper`` 0.0/1.0), with a ``Bounded`` spec of the concatenated bounds; the per-key
     outputs stay (both are written every step), or go with ``flat_observation="only"`` (a
-    rollout then stacks half the bytes: see benchmarks/results/env_flat_observation_2026-12-22.md). :meth:`WheeledEnv.observation_columns` gives
-    each key's columns (P1: ``sonar`` 0:7, ``beacon`` 7:10, ``bumper`` 10, ``pose`` 11:14,
-    ``odometry`` 14; D = 15). Bounds: hard for ranges, angles, visibility and odometry (at most
+    rollout then stacks half the bytes; costs measured in
+    ``benchmarks/results/env_flat_observation_2026-12-22.md``).
+    :meth:`WheeledEnv.observation_columns` gives each key's columns (P1: ``sonar`` 0:7,
+    ``beacon`` 7:10, ``bumper`` 10, ``pose`` 11:14, ``odometry`` 14; D = 15). Bounds: hard for ranges, angles, visibility and odometry (at most
     ``max_steps`` steps of driving), an envelope from the env's maps for positions and the
     beacon distance. The table of keys, shapes, bounds, dtypes and units is
     :mod:`~fuzzyrl.envs.wheeled.spaces`, which the Gymnasium adapter renders too.
@@ -42,8 +43,9 @@ Starting state
     standard deviations (m, rad) of keyed Gaussian noise on it, default (0.05, 0.3) (see
     :data:`~fuzzyrl.envs.wheeled.sim.ENV_JITTER`: rarely on a wall, enough to drive apart).
     Why these defaults: with the old ones (``"cycle"``, no jitter) the 64 robots of a batch on
-    ``p1_complex`` (two start poses) were two copies of one robot as far as the start goes, so
-    a batch explored two starts and evaluation was bimodal; RL wants i.i.d. starts. The old
+    ``p1_complex`` (two start poses) started as 32 copies each of two robots (without noise
+    they drove two trajectories), so a batch explored two starts and evaluation was bimodal;
+    RL wants i.i.d. starts. The old
     behaviour is ``start="cycle", jitter=(0, 0)``.
 
     ``stagger=True`` (default False) also draws each robot's step counter in ``[0,
