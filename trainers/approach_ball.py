@@ -12,6 +12,9 @@
 3. Evaluation on the same starts (P0 fig 7: final-pose terms before / after), and the learned AB
    in P0's attacker FSM vs the scripted AB on ``fsm_fields`` fields (the FSM is wrapped here: after
    each FSM tick the robots in state AB get the learned controller's command).
+4. Ablations (``gradient.enabled``, ``ppo.enabled``): the same sets tuned by back-propagation
+   through a differentiable kinematic step, or by PPO (TorchRL) on the simulator with the GA's
+   simulator-step budget; ``benchmarks/p0_ablation.py`` tabulates GA vs PPO vs back-prop.
 
 Results: ``results.json``, ``results.md``, ``metrics.csv``, ``plots/p0_fig5.png``,
 ``p0_fig6.png``, ``p0_fig7.png``; checkpoints after structure learning and every
@@ -56,6 +59,7 @@ from fuzzyrl.algorithms.approach_ball import (
     vote_command,
 )
 from fuzzyrl.algorithms.approach_ball.gradient import GradientParams, rollout, start_poses
+from fuzzyrl.algorithms.approach_ball.ppo import PPOParams
 from fuzzyrl.config import ConfigError, check_choice, check_list, check_memory, check_range
 from fuzzyrl.ga import (
     RealGAState,
@@ -94,6 +98,8 @@ class Config:
     """parameter learning (ga.runs = G learners, one GA run each)"""
     gradient: GradientParams = field(default_factory=GradientParams)
     """the ablation: input sets tuned by back-propagation through a differentiable kinematic step"""
+    ppo: PPOParams = field(default_factory=PPOParams)
+    """the ablation: input sets tuned by PPO (TorchRL) on the simulator, the GA's starts and step budget"""
     compare_increments: bool = True
     """also run the GA with the increments parametrisation (same seeds, same structured FLCs)"""
     mapping: str = "nearest"
@@ -440,7 +446,36 @@ def gradient_tuning(config: Config, q: torch.Tensor) -> dict:
     ev = evaluate_controllers(config, tuned, cons, torch.arange(n_cells), key=1)
     return {"eval": _eval_summary(ev, config), "model_steps_per_run": gp.iterations * B * T, "wall_s": wall,
             "model_payoff_first": _stats(curve[0]) if curve else None,
-            "model_payoff_last": _stats(curve[-1]) if curve else None}
+            "model_payoff_last": _stats(curve[-1]) if curve else None, "quads": quadruples_of(flc).detach().tolist()}
+
+
+def ppo_tuning(config: Config, q: torch.Tensor, sim_steps: int) -> dict:
+    """The ablation by policy gradient: each learner's structured FLC (``learn_mf``) is the mean of
+    a Normal over the crisp output, tuned by TorchRL's PPO on the simulator
+    (:mod:`fuzzyrl.algorithms.approach_ball.ppo`) from the GA's starts, with ``ppo.sim_steps``
+    (0: ``sim_steps``, the GA's) simulator steps per run, all runs side by side; then evaluated
+    on the simulator like the GA's best."""
+    from fuzzyrl.algorithms.approach_ball.ppo import ApproachBallEnv, train_ppo
+    from fuzzyrl.envs.legged import SoccerSim, p0_config
+    from fuzzyrl.envs.legged.ids import COMMANDS
+
+    G, pp = config.ga.runs, config.ppo
+    cfg = p0_config(noise=config.noise, seed=config.seed, max_steps=2**30)
+    sim = SoccerSim(cfg, num_fields=pp.envs_per_seed * G, device=config.device)
+    cells, _ = start_cells(tuple(config.rings), config.directions, tuple(config.headings))
+    cand = torch.tensor([COMMANDS.index(c) for c in CANDIDATES])
+    env = ApproachBallEnv(sim, cand, cells[ga_cells(config, config.ga.trials)], torch.tensor(config.ball),
+                          torch.tensor([cfg.field.length / 2, 0.0]), num_seeds=G, steps=config.fuzzy_q.steps,
+                          payoff=config.payoff, jitter=config.start_jitter, seed=config.seed)
+    cons = q.argmax(-1)
+    out = train_ppo(env, cons, pp, pp.sim_steps or sim_steps, seed=config.seed)
+    tuned = ab_controller(consequents=cons, batch_shape=(G,))
+    set_quadruples(tuned, out["quads"])
+    n_cells = len(config.rings) * config.directions * len(config.headings)
+    ev = evaluate_controllers(config, tuned, cons, torch.arange(n_cells), key=1)
+    return {"eval": _eval_summary(ev, config), "sim_steps_per_run": out["sim_steps"], "iterations": out["iterations"],
+            "wall_s": out["wall_s"], "return_first": _stats(out["curve"][0]), "return_last": _stats(out["curve"][-1]),
+            "quads": out["quads"].tolist()}
 
 
 # ------------------------------------------------------------------------------ FSM
@@ -557,6 +592,7 @@ def train(config: Config, run: RunDir) -> dict:
         set_quadruples(one, main["best_quads"][0])
         fsm = fsm_compare(config, one, consequents[0])
     grad = gradient_tuning(config, q) if config.gradient.enabled else None
+    ppo = ppo_tuning(config, q, main["sim_steps"] // G) if config.ppo.enabled else None
     summary = {
         "paper": PAPER,
         "runs": G,
@@ -568,6 +604,7 @@ def train(config: Config, run: RunDir) -> dict:
         "ga": {k: _ga_summary(v) for k, v in ga_runs.items()},
         "fsm": fsm,
         "gradient": grad,
+        "ppo": ppo,
         "wall_s": {"structure": t_struct, "total": time.time() - t0},
         "config": asdict(config),
     }
@@ -620,14 +657,18 @@ def results_table(config: Config, s: dict) -> str:
     for k, g in s["ga"].items():
         lines.append(f"| {k} | {_f(g['initial_max'])} | {_f(g['final_max'])} | {_f(g['final_mean'])} | "
                      f"{g['valid_first_gen']:.3f} | {g['generation_max_first_rises']} | {g['sim_steps']} | {g['wall_s']:.0f} |")
-    if s.get("gradient"):
-        gr, ga0 = s["gradient"], s["ga"][next(iter(s["ga"]))]
+    if s.get("gradient") or s.get("ppo"):
+        gr, pp, ga0 = s.get("gradient"), s.get("ppo"), s["ga"][next(iter(s["ga"]))]
         lines += ["", "| tuning (same structured FLCs, same starts) | payoff on the simulator, all cells | reached | steps | wall [s] |",
                   "|---|---|---|---|---|",
                   f"| none (structure learning only) | {_f(st['payoff'])} | {st['reached']:.3f} | - | - |",
-                  f"| GA ({next(iter(s['ga']))}) | {_f(tu['payoff'])} | {tu['reached']:.3f} | {ga0['sim_steps'] // s['runs']} simulator steps per run | {ga0['wall_s']:.0f} |",
-                  f"| back-prop (differentiable kinematics) | {_f(gr['eval']['payoff'])} | {gr['eval']['reached']:.3f} | "
-                  f"{gr['model_steps_per_run']} model steps per run | {gr['wall_s']:.0f} |"]
+                  f"| GA ({next(iter(s['ga']))}) | {_f(tu['payoff'])} | {tu['reached']:.3f} | {ga0['sim_steps'] // s['runs']} simulator steps per run | {ga0['wall_s']:.0f} |"]
+        if gr:
+            lines.append(f"| back-prop (differentiable kinematics) | {_f(gr['eval']['payoff'])} | {gr['eval']['reached']:.3f} | "
+                         f"{gr['model_steps_per_run']} model steps per run | {gr['wall_s']:.0f} |")
+        if pp:
+            lines.append(f"| PPO (TorchRL, on the simulator) | {_f(pp['eval']['payoff'])} | {pp['eval']['reached']:.3f} | "
+                         f"{pp['sim_steps_per_run']} simulator steps per run | {pp['wall_s']:.0f} |")
     if s["fsm"]:
         lines += ["", "| attacker FSM (p0 start) | scoring rate | steps to score | fields |", "|---|---|---|---|"]
         for k, v in s["fsm"].items():

@@ -180,3 +180,20 @@ def test_bad_settings_name_the_key():
     with pytest.raises(ConfigError, match="ppo.envs_per_seed"):
         PPOParams(envs_per_seed=0)
     assert math.isclose(PPOParams().gamma, 1.0)  # the undiscounted eq 3 by default
+
+
+def test_trainer_hook_runs_ppo_with_the_given_budget():
+    import json
+
+    from fuzzyrl.algorithms.approach_ball import P0GAParams
+    from fuzzyrl.config import load_config
+
+    cfg = tr.Config(fuzzy_q=FuzzyQParams(steps=10), ga=P0GAParams(runs=2, population=4, generations=1, trials=3),
+                    ppo=PPOParams(enabled=True, envs_per_seed=3, minibatch=10, epochs=1), fsm_fields=0, plots=False)
+    out = tr.ppo_tuning(cfg, torch.randn(2, 45, len(CANDIDATES)), sim_steps=2 * 3 * 10)
+    assert out["iterations"] == 2 and out["sim_steps_per_run"] == 60
+    assert 0.0 <= out["eval"]["reached"] <= 1.0 and out["eval"]["payoff"]["n"] == 2
+    assert bool(valid_quadruples(torch.tensor(out["quads"])).all())
+    json.dumps(out)  # results.json holds it
+    with pytest.raises(ConfigError, match="ppo.clip"):
+        load_config(tr.Config, {"ppo": {"clip": 0.0}})

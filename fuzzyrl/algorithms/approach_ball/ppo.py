@@ -49,11 +49,7 @@ import time
 from dataclasses import dataclass
 
 import torch
-from tensordict import TensorDict, TensorDictBase
 from torch import Tensor, nn
-from torchrl.data import Bounded, Composite, Unbounded
-from torchrl.data import Categorical as CategoricalSpec
-from torchrl.envs import EnvBase
 
 from fuzzyrl.config import ConfigError, check_range
 from fuzzyrl.rng import KeyedRNG
@@ -63,7 +59,7 @@ from .learner import PayoffWeights, final_payoff, final_terms, reached, step_pay
 
 __all__ = [
     "PPOParams",
-    "ApproachBallEnv",
+    "ApproachBallEnv",  # noqa: F822 (defined on first access, see __getattr__)
     "MemberFLCPolicy",
     "MemberMLP",
     "make_actor",
@@ -127,117 +123,135 @@ def _wrap(a: Tensor) -> Tensor:
 
 
 # ---------------------------------------------------------------------------------- env
-class ApproachBallEnv(EnvBase):
-    """P0's approach-ball trials of ``G`` seeds x ``E`` envs on one soccer simulator.
+def __getattr__(name: str):
+    """PEP 562: :class:`ApproachBallEnv` is defined on first access, so importing this module
+    (the trainer's :class:`PPOParams`) does not import TorchRL."""
+    if name == "ApproachBallEnv":
+        cls = globals()["ApproachBallEnv"] = _define_env()
+        return cls
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
-    Args:
-        sim: a :class:`~fuzzyrl.envs.legged.SoccerSim` with ``E * G`` fields of one robot
-            (robot ``e * G + g`` is env ``(e, g)``).
-        commands: ``[A]`` long simulator command ids of :data:`~.flc.CANDIDATES`, in that order.
-        cells: ``[C, 3]`` start cells ``(rho [m], phi [rad], psi [rad])``
-            (:func:`~.learner.start_cells` rows); env ``(e, g)`` starts at ``cells[e % C]``.
-        ball, goal: ``[2]`` ball position and target-goal centre [m].
-        num_seeds: ``G``.
-        steps: primitive steps per trial at most (P0's trial length, ``fuzzy_q.steps``).
-        payoff: eq 3 weights.
-        jitter: uniform ``+-`` start-position jitter [m], keyed on (seed, robot, reset count).
-        seed: jitter and simulator-noise seed; the simulator's noise is re-keyed on
-            ``(seed, full reset count)`` at every full reset.
-    """
 
-    def __init__(self, sim, commands: Tensor, cells: Tensor, ball: Tensor, goal: Tensor, *, num_seeds: int,
-                 steps: int, payoff: PayoffWeights, jitter: float = 0.0, seed: int = 0):
-        G = int(num_seeds)
-        if G < 1 or sim.num_robots % G or sim.robots_per_field != 1:
-            raise ValueError(f"num_seeds: {G} must divide the simulator's {sim.num_robots} one-robot fields")
-        E = sim.num_robots // G
-        super().__init__(device=sim.device, batch_size=torch.Size([E, G]))
-        dev = sim.device
-        self.sim, self.steps, self.w, self.jitter, self.seed_value = sim, int(steps), payoff, float(jitter), int(seed)
-        self.commands = commands.to(dev)
-        self.ball = torch.as_tensor(ball, dtype=torch.float32, device=dev)
-        self.goal = torch.as_tensor(goal, dtype=torch.float32, device=dev)
-        cells = torch.as_tensor(cells, dtype=torch.float32)
-        rho, phi, psi = cells[torch.arange(E) % cells.shape[0]].unbind(-1)  # [E]
-        self._offset = torch.stack([rho * torch.cos(phi), rho * torch.sin(phi)], -1).to(dev)  # [E, 2]
-        self._heading = _wrap(phi + math.pi + psi).to(dev)  # [E]
-        self._rng = KeyedRNG(self.seed_value * 7919 + 3, torch.arange(E * G))
-        self._full_resets = 0
-        self._t = torch.zeros(E, G, dtype=torch.long, device=dev)
-        self._d = torch.zeros(E, G, device=dev)
-        self.observation_spec = Composite(
-            x=Unbounded(shape=(E, G, 3), device=dev), t=Bounded(0.0, 1.0, shape=(E, G, 1), device=dev),
-            shape=(E, G), device=dev)
-        self.action_spec = Bounded(-4.5, 3.5, shape=(E, G, 1), device=dev)
-        self.reward_spec = Unbounded(shape=(E, G, 1), device=dev)
-        self.done_spec = Composite(
-            done=CategoricalSpec(2, shape=(E, G, 1), dtype=torch.bool, device=dev),
-            terminated=CategoricalSpec(2, shape=(E, G, 1), dtype=torch.bool, device=dev),
-            truncated=CategoricalSpec(2, shape=(E, G, 1), dtype=torch.bool, device=dev),
-            shape=(E, G), device=dev)
+def _define_env():
+    from tensordict import TensorDict, TensorDictBase
+    from torchrl.data import Bounded, Composite, Unbounded
+    from torchrl.data import Categorical as CategoricalSpec
+    from torchrl.envs import EnvBase
 
-    # ------------------------------------------------------------------ geometry
-    def truth(self) -> tuple[Tensor, Tensor, Tensor]:
-        """True ball distance [m], ball bearing and goal bearing [rad], each ``[E, G]``."""
-        st = self.sim.state
-        pose, ball = st.pose, st.ball_pos
-        rel = ball - pose[:, :2]
-        d = rel.norm(dim=-1)
-        tb = _wrap(torch.atan2(rel[:, 1], rel[:, 0]) - pose[:, 2])
-        g = self.goal - pose[:, :2]
-        tg = _wrap(torch.atan2(g[:, 1], g[:, 0]) - pose[:, 2])
-        return tuple(v.view(self.batch_size) for v in (d, tb, tg))
+    class ApproachBallEnv(EnvBase):
+        """P0's approach-ball trials of ``G`` seeds x ``E`` envs on one soccer simulator.
 
-    def _observation(self) -> dict:
-        lm = self.sim.local_map
-        x = torch.stack([lm[:, 0, 0], lm[:, 0, 1], lm[:, 1, 0]], -1).view(*self.batch_size, 3)
-        return {"x": x.clone(), "t": (self._t.float() / self.steps).unsqueeze(-1)}
+        Args:
+            sim: a :class:`~fuzzyrl.envs.legged.SoccerSim` with ``E * G`` fields of one robot
+                (robot ``e * G + g`` is env ``(e, g)``).
+            commands: ``[A]`` long simulator command ids of :data:`~.flc.CANDIDATES`, in that order.
+            cells: ``[C, 3]`` start cells ``(rho [m], phi [rad], psi [rad])``
+                (:func:`~.learner.start_cells` rows); env ``(e, g)`` starts at ``cells[e % C]``.
+            ball, goal: ``[2]`` ball position and target-goal centre [m].
+            num_seeds: ``G``.
+            steps: primitive steps per trial at most (P0's trial length, ``fuzzy_q.steps``).
+            payoff: eq 3 weights.
+            jitter: uniform ``+-`` start-position jitter [m], keyed on (seed, robot, reset count).
+            seed: jitter and simulator-noise seed; the simulator's noise is re-keyed on
+                ``(seed, full reset count)`` at every full reset.
+        """
 
-    # ------------------------------------------------------------------ core
-    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        E, G = self.batch_size
-        mask = None if tensordict is None else tensordict.get("_reset", None)
-        mask = None if mask is None else mask.reshape(E * G).to(torch.bool)
-        sim = self.sim
-        if mask is None or bool(mask.all()):
-            sim.set_seed(self.seed_value * 100003 + self._full_resets, restart=True)
-            self._full_resets += 1
-            mask = torch.ones(E * G, dtype=torch.bool, device=self.device)
-            sim.reset()  # forget the last trial (pending delayed command, head, local map)
-        else:
-            sim.reset(mask)
-        j = (2 * self._rng.uniform((2,), mask=mask.cpu()) - 1).to(self.device) * self.jitter  # [E G, 2]
-        xy = (self.ball + self._offset).unsqueeze(1).expand(E, G, 2).reshape(E * G, 2) + j
-        pose = torch.cat([xy, self._heading.unsqueeze(1).expand(E, G).reshape(E * G, 1)], -1)
-        sim.set_state(robot_pose=pose, ball_pos=self.ball.expand(E * G, 2), mask=mask)
-        m = mask.view(E, G)
-        self._t = torch.where(m, torch.zeros_like(self._t), self._t)
-        self._d = torch.where(m, self.truth()[0], self._d)
-        out = self._observation()
-        z = torch.zeros(E, G, 1, dtype=torch.bool, device=self.device)
-        out.update(done=z, terminated=z.clone(), truncated=z.clone())
-        return TensorDict._new_unsafe(out, batch_size=self.batch_size, device=self.device)
-
-    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        o = tensordict.get("action")[..., 0]  # [E, G] crisp outputs (the Normal's samples)
-        idx = command_from_output(o)  # nearest singleton: the FLC's own mapping
-        self.sim.step(self.commands[idx].reshape(-1))
-        d, tb, tg = self.truth()
-        self._t = self._t + 1
-        end = reached(d, tb, self.w) | (self._t >= self.steps)
-        r = step_payoff(self._d, d, self.w)
-        r = r + torch.where(end, final_payoff(final_terms(d, tb, tg, self.w), self.w), torch.zeros_like(r))
-        self._d = d
-        out = self._observation()
-        out.update(reward=r.unsqueeze(-1), done=end.unsqueeze(-1), terminated=end.unsqueeze(-1),
-                   truncated=torch.zeros_like(end).unsqueeze(-1))
-        return TensorDict._new_unsafe(out, batch_size=self.batch_size, device=self.device)
-
-    def _set_seed(self, seed: int | None) -> None:
-        if seed is not None:
-            self.seed_value = int(seed) % 2**31
-            self._rng = KeyedRNG(self.seed_value * 7919 + 3, self._rng.members)
+        def __init__(self, sim, commands: Tensor, cells: Tensor, ball: Tensor, goal: Tensor, *, num_seeds: int,
+                     steps: int, payoff: PayoffWeights, jitter: float = 0.0, seed: int = 0):
+            G = int(num_seeds)
+            if G < 1 or sim.num_robots % G or sim.robots_per_field != 1:
+                raise ValueError(f"num_seeds: {G} must divide the simulator's {sim.num_robots} one-robot fields")
+            E = sim.num_robots // G
+            super().__init__(device=sim.device, batch_size=torch.Size([E, G]))
+            dev = sim.device
+            self.sim, self.steps, self.w, self.jitter, self.seed_value = sim, int(steps), payoff, float(jitter), int(seed)
+            self.commands = commands.to(dev)
+            self.ball = torch.as_tensor(ball, dtype=torch.float32, device=dev)
+            self.goal = torch.as_tensor(goal, dtype=torch.float32, device=dev)
+            cells = torch.as_tensor(cells, dtype=torch.float32)
+            rho, phi, psi = cells[torch.arange(E) % cells.shape[0]].unbind(-1)  # [E]
+            self._offset = torch.stack([rho * torch.cos(phi), rho * torch.sin(phi)], -1).to(dev)  # [E, 2]
+            self._heading = _wrap(phi + math.pi + psi).to(dev)  # [E]
+            self._rng = KeyedRNG(self.seed_value * 7919 + 3, torch.arange(E * G))
             self._full_resets = 0
+            self._t = torch.zeros(E, G, dtype=torch.long, device=dev)
+            self._d = torch.zeros(E, G, device=dev)
+            self.observation_spec = Composite(
+                x=Unbounded(shape=(E, G, 3), device=dev), t=Bounded(0.0, 1.0, shape=(E, G, 1), device=dev),
+                shape=(E, G), device=dev)
+            self.action_spec = Bounded(-4.5, 3.5, shape=(E, G, 1), device=dev)
+            self.reward_spec = Unbounded(shape=(E, G, 1), device=dev)
+            self.done_spec = Composite(
+                done=CategoricalSpec(2, shape=(E, G, 1), dtype=torch.bool, device=dev),
+                terminated=CategoricalSpec(2, shape=(E, G, 1), dtype=torch.bool, device=dev),
+                truncated=CategoricalSpec(2, shape=(E, G, 1), dtype=torch.bool, device=dev),
+                shape=(E, G), device=dev)
+
+        # ------------------------------------------------------------------ geometry
+        def truth(self) -> tuple[Tensor, Tensor, Tensor]:
+            """True ball distance [m], ball bearing and goal bearing [rad], each ``[E, G]``."""
+            st = self.sim.state
+            pose, ball = st.pose, st.ball_pos
+            rel = ball - pose[:, :2]
+            d = rel.norm(dim=-1)
+            tb = _wrap(torch.atan2(rel[:, 1], rel[:, 0]) - pose[:, 2])
+            g = self.goal - pose[:, :2]
+            tg = _wrap(torch.atan2(g[:, 1], g[:, 0]) - pose[:, 2])
+            return tuple(v.view(self.batch_size) for v in (d, tb, tg))
+
+        def _observation(self) -> dict:
+            lm = self.sim.local_map
+            x = torch.stack([lm[:, 0, 0], lm[:, 0, 1], lm[:, 1, 0]], -1).view(*self.batch_size, 3)
+            return {"x": x.clone(), "t": (self._t.float() / self.steps).unsqueeze(-1)}
+
+        # ------------------------------------------------------------------ core
+        def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+            E, G = self.batch_size
+            mask = None if tensordict is None else tensordict.get("_reset", None)
+            mask = None if mask is None else mask.reshape(E * G).to(torch.bool)
+            sim = self.sim
+            if mask is None or bool(mask.all()):
+                sim.set_seed(self.seed_value * 100003 + self._full_resets, restart=True)
+                self._full_resets += 1
+                mask = torch.ones(E * G, dtype=torch.bool, device=self.device)
+                sim.reset()  # forget the last trial (pending delayed command, head, local map)
+            else:
+                sim.reset(mask)
+            j = (2 * self._rng.uniform((2,), mask=mask.cpu()) - 1).to(self.device) * self.jitter  # [E G, 2]
+            xy = (self.ball + self._offset).unsqueeze(1).expand(E, G, 2).reshape(E * G, 2) + j
+            pose = torch.cat([xy, self._heading.unsqueeze(1).expand(E, G).reshape(E * G, 1)], -1)
+            sim.set_state(robot_pose=pose, ball_pos=self.ball.expand(E * G, 2), mask=mask)
+            m = mask.view(E, G)
+            self._t = torch.where(m, torch.zeros_like(self._t), self._t)
+            self._d = torch.where(m, self.truth()[0], self._d)
+            out = self._observation()
+            z = torch.zeros(E, G, 1, dtype=torch.bool, device=self.device)
+            out.update(done=z, terminated=z.clone(), truncated=z.clone())
+            return TensorDict._new_unsafe(out, batch_size=self.batch_size, device=self.device)
+
+        def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+            o = tensordict.get("action")[..., 0]  # [E, G] crisp outputs (the Normal's samples)
+            idx = command_from_output(o)  # nearest singleton: the FLC's own mapping
+            self.sim.step(self.commands[idx].reshape(-1))
+            d, tb, tg = self.truth()
+            self._t = self._t + 1
+            end = reached(d, tb, self.w) | (self._t >= self.steps)
+            r = step_payoff(self._d, d, self.w)
+            r = r + torch.where(end, final_payoff(final_terms(d, tb, tg, self.w), self.w), torch.zeros_like(r))
+            self._d = d
+            out = self._observation()
+            out.update(reward=r.unsqueeze(-1), done=end.unsqueeze(-1), terminated=end.unsqueeze(-1),
+                       truncated=torch.zeros_like(end).unsqueeze(-1))
+            return TensorDict._new_unsafe(out, batch_size=self.batch_size, device=self.device)
+
+        def _set_seed(self, seed: int | None) -> None:
+            if seed is not None:
+                self.seed_value = int(seed) % 2**31
+                self._rng = KeyedRNG(self.seed_value * 7919 + 3, self._rng.members)
+                self._full_resets = 0
+
+    ApproachBallEnv.__module__, ApproachBallEnv.__qualname__ = __name__, "ApproachBallEnv"
+    return ApproachBallEnv
 
 
 # ---------------------------------------------------------------------------------- actor, critic
@@ -327,7 +341,7 @@ def clip_grad_norm_per_member(parameters, max_norm: float) -> Tensor:
 
 
 # ---------------------------------------------------------------------------------- train
-def train_ppo(env: ApproachBallEnv, consequents: Tensor, params: PPOParams, sim_steps: int, *,
+def train_ppo(env: ApproachBallEnv, consequents: Tensor, params: PPOParams, sim_steps: int, *,  # noqa: F821
               seed: int = 0, log=None) -> dict:
     """PPO on ``env`` for ``G`` seeds side by side, ``ceil(sim_steps / (E T))`` iterations of
     ``E x T`` frames per seed (``T`` = the env's trial length).
