@@ -8,17 +8,24 @@ P3's setting: RBF kernel (length scale ``--lengthscale``), noise variance 0.1, c
 (``capacity`` random points, inverse by Cholesky), and each timed step offers one new point:
 insert (eq 7-10), score (eq 11), remove the lowest. Inputs are uniform in ``[0, 3]^D``.
 
-Rows (time per insert step, median over the timed steps; ratio = peer / fuzzyrl):
+Rows (time per insert step, median over the timed steps, with the fastest step and the median CPU
+time of this thread, which a loaded box inflates less; ratio = peer / fuzzyrl, of the medians):
 
 1. one model: ``SparseOnlineGP.insert`` (input checks on, health check every 256 inserts, as
-   shipped) vs
+   shipped: on the CPU the fused native kernel of ``fuzzyrl.gp.native``) vs
+   * fuzzyrl's torch path (``backend="torch"``: the same equations as torch ops, what CUDA and
+     machines without a C compiler run);
    * plain torch: one model, one point at a time, the textbook way -- grow ``C^-1`` to
      ``(S+1) x (S+1)`` with ``torch.cat``, score, index out the removed row and column;
    * GPyTorch ``ExactGP`` refit per point: ``set_train_data`` on the newest ``S`` points and a
      predictive mean and variance at the new point (Cholesky forced with
      ``max_cholesky_size``; on output 0 only, so a lower bound for ``O`` outputs).
-2. ``--models`` models: one batched ``insert`` call vs the plain loop over the models and
-   GPyTorch in batch mode (``batch_shape=[P]``).
+2. ``--models`` models: one batched ``insert`` call vs the torch path, the plain loop over the
+   models and GPyTorch in batch mode (``batch_shape=[P]``). The memory floor beside it, on the
+   same ``[P, S, S]`` inverses: one read (``sum``), one in-place read and write (``mul_(1)``:
+   the least an update of ``C^-1`` must do) and a plain copy into another buffer, with their
+   GB/s (one insert reads the upper triangle once for ``Q k`` and reads and writes the matrix
+   once for the update: 1.5 reads + 1 write).
 
 ``torch.set_num_threads(--threads)`` (default 1). The box's load average is printed: other
 processes slow every row alike. ``--device cuda`` runs every row on the GPU (synchronised
@@ -75,15 +82,17 @@ def _sync(device):
         torch.cuda.synchronize()
 
 
-def _time(step, steps, device) -> list[float]:
-    out = []
+def _time(step, steps, device) -> tuple[list[float], list[float]]:
+    """Wall and CPU (this thread's) seconds of each of ``steps`` calls of ``step(t)``."""
+    wall, cpu = [], []
     for t in range(steps):
         _sync(device)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         step(t)
         _sync(device)
-        out.append(time.perf_counter() - t0)
-    return out
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.thread_time() - c0)
+    return wall, cpu
 
 
 def _gpytorch_model(x, y, lengthscale, noise, batch_shape):
@@ -139,9 +148,9 @@ def main(argv=None) -> dict:
         ys = torch.randn(nsteps, models, o, generator=gen, dtype=dtype)
         return x0.to(device), y0.to(device), xs.to(device), ys.to(device)
 
-    def full_gp(models, x0, y0):
+    def full_gp(models, x0, y0, backend="auto"):
         gp = SparseOnlineGP(d, o, capacity=s, batch_shape=(models,), lengthscale=ls, noise=s2,
-                            dtype=dtype, device=device)
+                            dtype=dtype, device=device, backend=backend)
         gp.basis.copy_(x0)
         gp.targets.copy_(y0)
         gp.count.fill_(s)
@@ -153,16 +162,26 @@ def main(argv=None) -> dict:
                  "cpu": cpu_name(), "load_before": load()}
     if device.type == "cuda":
         res["gpu"] = torch.cuda.get_device_name(device)
+    else:
+        from fuzzyrl.gp import native
+
+        res["native"] = "ok" if native.native_available() else native.native_error()
 
     # -- 1. one model --------------------------------------------------------------------
     x0, y0, xs, ys = data(1)
     gp = full_gp(1, x0, y0)
     gp.insert(xs[-1], ys[-1])  # warm-up
     t_fz = _time(lambda t: gp.insert(xs[t], ys[t]), args.steps, device)
+    rows = {"one_fuzzyrl": t_fz}
+    if device.type == "cpu":
+        gpt = full_gp(1, x0, y0, "torch")
+        gpt.insert(xs[-1], ys[-1])
+        rows["one_torchpath"] = _time(lambda t: gpt.insert(xs[t], ys[t]), args.steps, device)
+        del gpt
     plain = PlainSOGP(x0[0], y0[0], ls, s2)
     plain.insert(xs[-1, 0], ys[-1, 0])
     t_pl = _time(lambda t: plain.insert(xs[t, 0], ys[t, 0]), args.steps // 4 or 1, device)
-    rows = {"one_fuzzyrl": t_fz, "one_plain": t_pl}
+    rows["one_plain"] = t_pl
     if not args.no_gpytorch:
         import gpytorch
 
@@ -185,6 +204,19 @@ def main(argv=None) -> dict:
     gp = full_gp(p, x0, y0)
     gp.insert(xs[-1], ys[-1])
     rows["batch_fuzzyrl"] = _time(lambda t: gp.insert(xs[t], ys[t]), args.batch_steps, device)
+    if device.type == "cpu":
+        gpt = full_gp(p, x0, y0, "torch")
+        gpt.insert(xs[-1], ys[-1])
+        rows["batch_torchpath"] = _time(lambda t: gpt.insert(xs[t], ys[t]), args.batch_steps, device)
+        del gpt
+    # the memory floor on the same data
+    q = gp.c_inv
+    other = torch.empty_like(q)
+    other.copy_(q)
+    rows["floor_read"] = _time(lambda t: q.sum(), args.batch_steps, device)
+    rows["floor_inplace"] = _time(lambda t: q.mul_(1.0), args.batch_steps, device)
+    rows["floor_copy"] = _time(lambda t: other.copy_(q), args.batch_steps, device)
+    other = None  # noqa: F841  (frees the copy)
     plains = [PlainSOGP(x0[i], y0[i], ls, s2) for i in range(p)]
 
     def plain_step(t):
@@ -207,8 +239,12 @@ def main(argv=None) -> dict:
         gpyb_step(0)
         rows["batch_gpytorch"] = _time(gpyb_step, max(1, args.peer_steps // 2), device)
 
-    med = {k: statistics.median(v) * 1e3 for k, v in rows.items()}
+    med = {k: statistics.median(v[0]) * 1e3 for k, v in rows.items()}
+    fastest = {k: min(v[0]) * 1e3 for k, v in rows.items()}
+    cpu = {k: statistics.median(v[1]) * 1e3 for k, v in rows.items()}
     res["ms_per_insert"] = med
+    res["min_ms_per_insert"] = fastest
+    res["cpu_ms_per_insert"] = cpu
     res["health_refreshes"] = gp.refreshes
     res["load_after"] = load()
 
@@ -216,15 +252,26 @@ def main(argv=None) -> dict:
           f"  threads={args.threads}  torch {torch.__version__}")
     print(f"machine: {res['cpu']}" + (f"  gpu: {res['gpu']}" if "gpu" in res else "")
           + f"  load before/after: {res['load_before']} / {res['load_after']}")
+    if "native" in res:
+        print(f"native kernel: {res['native']}")
     goal = {"one": 1.0, "batch": 10.0}
     for group, label in (("one", "1 model"), ("batch", f"{p} models")):
         base = med[f"{group}_fuzzyrl"]
-        print(f"  {label:>10}  fuzzyrl  {base:10.3f} ms/insert   (goal <= {goal[group]:g} ms)")
-        for peer in ("plain", "gpytorch"):
+        key = f"{group}_fuzzyrl"
+        print(f"  {label:>10}  fuzzyrl  {base:10.3f} ms/insert  (min {fastest[key]:.3f}, CPU {cpu[key]:.3f})"
+              f"   goal <= {goal[group]:g} ms")
+        for peer in ("torchpath", "plain", "gpytorch"):
             key = f"{group}_{peer}"
             if key in med:
-                print(f"  {'':>10}  {peer:<8} {med[key]:10.3f} ms/insert"
+                print(f"  {'':>10}  {peer:<9}{med[key]:10.3f} ms/insert  (min {fastest[key]:.3f}, CPU {cpu[key]:.3f})"
                       f"   ratio {med[key] / base:7.1f}x")
+    nbytes = p * s * s * torch.empty((), dtype=dtype).element_size()
+    res["c_inv_bytes"] = nbytes
+    print(f"  memory floor, the {p} inverses ({nbytes / 1e6:.0f} MB):")
+    for key, what, moved in (("floor_read", "read (sum)", 1), ("floor_inplace", "read+write in place", 2),
+                             ("floor_copy", "copy to another buffer", 2)):
+        print(f"  {'':>10}  {what:<23}{med[key]:8.3f} ms  {moved * nbytes / med[key] / 1e6:6.1f} GB/s"
+              f"  (min {fastest[key]:.3f}, CPU {cpu[key]:.3f})")
     if args.json:
         print(json.dumps(res, indent=1))
     return res

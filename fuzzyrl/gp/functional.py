@@ -458,16 +458,32 @@ def novelty_scores(c_inv: Tensor, count: Tensor) -> Tensor:
 
 
 def sogp_predict(state: SOGPState, x: Tensor, lengthscale: Tensor, noise: Tensor, *,
-                 include_noise: bool = True) -> tuple[Tensor, Tensor]:
+                 include_noise: bool = True, backend: str = "auto") -> tuple[Tensor, Tensor]:
     """Predictive mean ``k*^T alpha`` (eq 5) and variance ``s2 + 1 - k*^T Q k*`` (eq 6).
 
     Args:
         state: see :class:`SOGPState`. x: ``[P, N, D]`` queries. lengthscale: ``[P, 1 or D]``.
         noise: ``[P]``. include_noise: add ``s2`` (the paper's eq 6) or return the latent part.
+        backend: ``"auto"`` (the native CPU kernel, which reads the upper triangle of ``Q``
+            once, for up to :data:`fuzzyrl.gp.native.PREDICT_MAX_QUERIES` queries per model
+            with nothing requiring grad; else torch), ``"torch"`` or ``"native"`` (errors as
+            :func:`sogp_insert`'s). The two agree to rounding.
 
     Returns:
         ``(mean [P, N, O], var [P, N])``.
     """
+    if backend not in ("auto", "torch", "native"):
+        raise ValueError(f"backend: must be 'auto', 'torch' or 'native', got {backend!r}")
+    if backend != "torch":
+        from . import native
+
+        why = native.predict_unsupported(state, x, lengthscale, noise)
+        if why is None and torch.compiler.is_compiling():
+            why = "torch.compile traces the torch path"
+        if why is not None and backend == "native":
+            raise ValueError(f"backend='native' cannot run this prediction: {why}")
+        if why is None and (backend == "native" or native.native_available(warn=True)):
+            return native.sogp_predict_native(state, x, lengthscale, noise, include_noise)
     ks = rbf(x, state.basis, lengthscale)  # [P, N, S]; unused slots meet zero alpha / Q rows
     mean = ks @ state.alpha
     var = (1.0 - ((ks @ state.c_inv) * ks).sum(-1)).clamp_min(0.0)

@@ -139,7 +139,12 @@ class SparseOnlineGP(GPHyperparameters):
         self.register_buffer("basis", torch.zeros(*bs, s, input_dim, **z))
         self.register_buffer("targets", torch.zeros(*bs, s, output_dim, **z))
         self.register_buffer("alpha", torch.zeros(*bs, s, output_dim, **z))
-        self.register_buffer("c_inv", torch.zeros(*bs, s, s, **z))
+        if torch.device(device or "cpu").type == "cpu":  # streamed every call: huge pages
+            from .native import hugepage_zeros
+
+            self.register_buffer("c_inv", hugepage_zeros(*bs, s, s, dtype=dtype))
+        else:
+            self.register_buffer("c_inv", torch.zeros(*bs, s, s, **z))
         self.register_buffer("count", torch.zeros(bs, dtype=torch.int64, device=device))
 
     # -- state plumbing -------------------------------------------------------------------
@@ -265,7 +270,8 @@ class SparseOnlineGP(GPHyperparameters):
         q = x.reshape(p, n, -1)
         finite = torch.mv((q.detach() * 0).reshape(p * n, -1), q.new_ones(q.shape[-1])).eq(0).reshape(p, n)
         q = torch.nan_to_num(q, nan=0.0, posinf=0.0, neginf=0.0)
-        mean, var = sogp_predict(self.state(), q, ls, s2, include_noise=include_noise)
+        mean, var = sogp_predict(self.state(), q, ls, s2, include_noise=include_noise,
+                                 backend=self.backend)
         mean = torch.where(finite.unsqueeze(-1), mean, math.nan)
         var = torch.where(finite, var, math.nan)
         return self._unflat(mean), self._unflat(var)

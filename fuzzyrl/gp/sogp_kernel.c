@@ -219,4 +219,63 @@ int SG_CAT(sogp_insert, SG_S)(
     return 0;
 }
 
+/*
+ * Prediction (eq 5-6) at N queries per model, reading the upper triangle of the stored block
+ * once (each row is used for all N queries while it is in cache):
+ *
+ *   k_ni = exp(-0.5 |x_n/l - b_i/l|^2),  mean_n = k_n^T alpha,
+ *   var_n = max(1 - k_n^T Q k_n, 0) (+ s2),  k^T Q k = sum_i k_i (Q_ii k_i + 2 sum_{j>i} Q_ij k_j)
+ *
+ * x [P, N, D]; mean [P, N, O]; var [P, N]; scratch for the N x S kernel matrix is allocated
+ * per call (1: out of memory).
+ */
+int SG_CAT(sogp_predict, SG_S)(
+    const SG_T *basis, const SG_T *alpha, const SG_T *c_inv, const int64_t *count,
+    int64_t P, int64_t S, int64_t D, int64_t O, const SG_T *x, int64_t N,
+    const SG_T *ls, int64_t L, const SG_T *noise, int include_noise,
+    SG_T *mean, SG_T *var, int64_t t0, int64_t nt) {
+    SG_T *buf = (SG_T *)malloc(sizeof(SG_T) * (size_t)(N * S + N + D * (N + 1)));
+    if (!buf) return 1;
+    SG_T *kk = buf, *quad = buf + N * S, *il = quad + N, *xs = il + D;
+    for (int64_t p = t0; p < P; p += nt) {
+        const SG_T *Q = c_inv + p * S * S, *B = basis + p * S * D, *Al = alpha + p * S * O;
+        const int64_t n = count[p] < S ? (count[p] > 0 ? count[p] : 0) : S;
+        for (int64_t d = 0; d < D; d++) il[d] = ls[p * L + (L == 1 ? 0 : d)];
+        for (int64_t c = 0; c < N; c++)
+            for (int64_t d = 0; d < D; d++) xs[c * D + d] = x[(p * N + c) * D + d] / il[d];
+        for (int64_t c = 0; c < N; c++) {
+            SG_T *k = kk + c * S;
+            for (int64_t i = 0; i < n; i++) {
+                SG_T d2 = 0;
+                for (int64_t d = 0; d < D; d++) {
+                    const SG_T t = xs[c * D + d] - B[i * D + d] / il[d];
+                    d2 += t * t;
+                }
+                k[i] = SG_EXP((SG_T)-0.5 * d2);
+            }
+            quad[c] = 0;
+            for (int64_t o = 0; o < O; o++) {
+                SG_T s = 0;
+                for (int64_t i = 0; i < n; i++) s += k[i] * Al[i * O + o];
+                mean[(p * N + c) * O + o] = s;
+            }
+        }
+        for (int64_t i = 0; i < n; i++) {
+            const SG_T *row = Q + i * S + i;
+            for (int64_t c = 0; c < N; c++) {
+                const SG_T *k = kk + c * S + i;
+                const SG_T off = SG_CAT(sg_dot, SG_S)(row + 1, k + 1, n - i - 1);
+                quad[c] += k[0] * (row[0] * k[0] + (SG_T)2 * off);
+            }
+        }
+        for (int64_t c = 0; c < N; c++) {
+            SG_T v = (SG_T)1 - quad[c];
+            if (v < 0) v = 0;
+            var[p * N + c] = include_noise ? v + noise[p] : v;
+        }
+    }
+    free(buf);
+    return 0;
+}
+
 #endif

@@ -192,3 +192,48 @@ def test_fallback_without_native(tmp_path, monkeypatch, env):
     with pytest.raises(RuntimeError, match=f"native SOGP insert kernel is unavailable: .*{reason}"):
         gp.insert(x[0], y[0])
     assert gp.count.tolist() == [0, 0]
+
+
+@pytest.mark.parametrize("dtype,tol", [(F64, 1e-12), (F32, 2e-5)])
+def test_native_prediction_equals_torch(dtype, tol):
+    p, cap, d, o = 3, 40, 4, 2
+    g, ls, s2 = _case(21, p, cap, d, o, dtype, ard=True)
+    st = F.sogp_init(p, cap, d, o, dtype=dtype)
+    for t in range(55):  # past capacity, one model lagging (masked half the time)
+        mask = torch.tensor([True, True, t % 2 == 0])
+        st, _ = F.sogp_insert(st, 2 * torch.rand(p, d, generator=g, dtype=dtype),
+                              torch.randn(p, o, generator=g, dtype=dtype), ls, s2, mask=mask)
+    for n in (1, 5, native.PREDICT_MAX_QUERIES):
+        xq = 2 * torch.rand(p, n, d, generator=g, dtype=dtype)
+        for noise in (True, False):
+            ref = F.sogp_predict(st, xq, ls, s2, include_noise=noise, backend="torch")
+            got = F.sogp_predict(st, xq, ls, s2, include_noise=noise, backend="native")
+            assert got[0].shape == ref[0].shape and got[1].shape == ref[1].shape
+            assert (got[0] - ref[0]).abs().max() < tol and (got[1] - ref[1]).abs().max() < tol
+    empty = F.sogp_init(2, 5, d, o, dtype=dtype)  # no points: mean 0, variance 1 (+ s2)
+    mean, var = F.sogp_predict(empty, torch.zeros(2, 3, d, dtype=dtype), ls[:2], s2[:2], backend="native")
+    assert not mean.any() and torch.equal(var, (1 + s2[:2, None]).expand(2, 3))
+
+
+def test_prediction_backend_choice(monkeypatch):
+    calls = []
+    real = native.sogp_predict_native
+    monkeypatch.setattr(native, "sogp_predict_native", lambda *a: calls.append(1) or real(*a))
+    gp = SparseOnlineGP(2, 1, capacity=10, batch_shape=(2,), dtype=F64)
+    gp.insert_sequence(torch.rand(12, 2, 2, dtype=F64), torch.randn(12, 2, 1, dtype=F64))
+    with torch.no_grad():
+        gp.predict(torch.rand(2, 3, 2, dtype=F64))  # few queries, no grad: native
+        gp.predict(torch.rand(2, native.PREDICT_MAX_QUERIES + 1, 2, dtype=F64))  # many: torch
+    assert len(calls) == 1
+    mean = gp.predict(torch.rand(2, 3, 2, dtype=F64))[0]  # hyperparameters require grad: torch
+    mean.sum().backward()
+    assert len(calls) == 1 and gp.raw_lengthscale.grad is not None
+    with pytest.raises(ValueError, match="backend='native' cannot run this prediction: x shape"):
+        F.sogp_predict(gp.state(), torch.rand(2, 40, 2, dtype=F64), *(t.detach() for t in gp._flat()),
+                       backend="native")
+
+
+def test_hugepage_zeros_is_plain_zeros():
+    t = native.hugepage_zeros(5, 700, 700, dtype=F32)
+    assert t.shape == (5, 700, 700) and t.dtype == F32 and t.is_contiguous() and not t.any()
+    assert not native.hugepage_zeros(3, dtype=F64).any()
