@@ -14,7 +14,13 @@ task           inputs x                               outputs a
 ``trap``       head (pan, tilt, mouth)                pan, tilt, mouth, indicator
 ``acquire``    blob, tilt, mouth [, state]            forward, strafe, turn, tilt, mouth,
                                                       indicator [, state]
+``walk``       12 sensed joint angles, joystick (2)   12 commanded joint angles
 =============  =====================================  ========================================
+
+The walk task runs on a :class:`~.p3_walk.P3Walk` (the 12-joint kinematic legs, no ball), built
+from the given world's robots, ids, seed, device and control period; it replaces ``world`` on
+the task, so ``task.world`` snapshots and restores the legs. Joint angles are encoded as
+``(angle - stand) / angle_scale`` (0 the stand), the joystick as ``stick * stick_scale``.
 
 Teachers (P3 §IV; gains and thresholds *(choice)*):
 
@@ -33,30 +39,37 @@ Teachers (P3 §IV; gains and thresholds *(choice)*):
   state is written to the world and read back next step (P3's dashed "State" line), and the
   teacher reads its state from there; without it the teacher keeps it to itself.
 
+* walk: the open-loop trot of :func:`~.p3_walk.trot_angles` on the teacher's own gait clock
+  (restarted with each episode, running whoever controls), its stride from the joystick; the
+  sensed angles do not enter (P3: "partially open-loop").
+
 Default (self-protective, P3's 10 % box): stand still, hold the head where it is, mouth closed,
-indicator Unknown, state unchanged.
+indicator Unknown, state unchanged; walk: command the stand.
 
 Outcomes: approach succeeds when the robot has stood (forward < 0.15) within 0.42 m of the ball,
 within 0.35 rad of its heading, for ``hold`` steps; acquire when the ball has been trapped for
 ``hold`` steps; trap episodes last ``steps`` steps and are judged at the end (the indicator
-matches the world's trap outcome, and the ball is caught exactly when it was catchable).
+matches the world's trap outcome, and the ball is caught exactly when it was catchable); walk
+episodes last ``max_steps`` and succeed when the body followed the joystick: its tracking error
+(:meth:`~.p3_walk.P3Walk.tracking`) is at most ``track_ok``.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 from torch import Tensor
 
 from fuzzyrl.config import check_choice, check_range
 
+from .p3_walk import P3Walk, WalkConfig, trot_angles
 from .p3_world import P3World
 
 __all__ = ["P3TaskConfig", "P3Task", "TASKS", "TRAP", "NO_TRAP", "UNKNOWN", "SEEKING", "TRAPPING"]
 
-TASKS = ("approach", "trap", "acquire")
+TASKS = ("approach", "trap", "acquire", "walk")
 TRAP, UNKNOWN, NO_TRAP = 1, 0, -1
 SEEKING, TRAPPING = -1, 1
 
@@ -66,7 +79,7 @@ class P3TaskConfig:
     """Which skill, and the thresholds of its teacher and outcome *(choice)*."""
 
     name: str = "approach"
-    """'approach', 'trap' or 'acquire'"""
+    """'approach', 'trap', 'acquire' or 'walk'"""
     expose_state: bool = True
     """acquire: the controller state (Seeking / Trapping) is an input and an output"""
     s_stop: float = 0.34
@@ -79,6 +92,15 @@ class P3TaskConfig:
     """episode limit [control periods]"""
     hold: int = 10
     """steps the success condition must hold"""
+    walk: WalkConfig = field(default_factory=WalkConfig)
+    """walk: the kinematic legs, joystick and trot teacher (fuzzyrl.envs.legged.p3_walk)"""
+    angle_scale: float = 0.5
+    """walk: joint angles are encoded as (angle - stand) / angle_scale [rad]"""
+    stick_scale: float = 1.0
+    """walk: the joystick is encoded as stick * stick_scale (its weight against the angles in the
+    learner's RBF distance)"""
+    track_ok: float = 0.25
+    """walk: an episode succeeds with a tracking error at most this (normalised velocity RMS)"""
 
     def __post_init__(self):
         check_choice("name", self.name, TASKS)
@@ -87,6 +109,9 @@ class P3TaskConfig:
         check_range("mouth_trap", self.mouth_trap, 0.0, math.pi)
         check_range("max_steps", self.max_steps, 1, 10**7)
         check_range("hold", self.hold, 1, 10**6)
+        check_range("angle_scale", self.angle_scale, 1e-3, 10.0)
+        check_range("stick_scale", self.stick_scale, 0.0, 100.0)
+        check_range("track_ok", self.track_ok, 0.0, 100.0)
 
 
 class P3Task:
@@ -103,9 +128,11 @@ class P3Task:
         N, dev = world.num_robots, world.device
         self.stateful = c.name == "acquire"
         self.exposed = self.stateful and c.expose_state
-        self.input_dim = {"approach": 3, "trap": 3, "acquire": 5}[c.name] + int(self.exposed)
-        self.output_dim = {"approach": 4, "trap": 4, "acquire": 6}[c.name] + int(self.exposed)
-        self.start = {"approach": "approach", "trap": "trap", "acquire": "acquire"}[c.name]
+        self.input_dim = {"approach": 3, "trap": 3, "acquire": 5, "walk": 14}[c.name] + int(self.exposed)
+        self.output_dim = {"approach": 4, "trap": 4, "acquire": 6, "walk": 12}[c.name] + int(self.exposed)
+        self.start = {"approach": "approach", "trap": "trap", "acquire": "acquire", "walk": None}[c.name]
+        if c.name == "walk":
+            self.world = P3Walk(N, c.walk, seed=world.seed, robot_ids=world.ids, device=dev, dt=world.config.dt)
         self.mode = torch.full((N,), SEEKING, dtype=torch.float32, device=dev)
         """[N] the teacher's own state (hidden condition) or the world's exposed state"""
         self.clock = torch.zeros(N, device=dev)  # the teacher's private clock (head bobbing)
@@ -124,7 +151,11 @@ class P3Task:
     def reset(self, mask: Tensor | None = None) -> None:
         """New episodes for ``mask [N]`` (None: all)."""
         m = torch.ones_like(self.good, dtype=torch.bool) if mask is None else mask
-        self.world.reset(m, task=self.start)
+        if self.config.name == "walk":
+            self.world.reset(m)
+            self.clock = torch.where(m, torch.zeros_like(self.clock), self.clock)  # the gait restarts
+        else:
+            self.world.reset(m, task=self.start)
         self.mode = torch.where(m, torch.full_like(self.mode, SEEKING), self.mode)
         self.good = torch.where(m, torch.zeros_like(self.good), self.good)
         self.last_indicator = torch.where(m, torch.zeros_like(self.last_indicator), self.last_indicator)
@@ -132,6 +163,8 @@ class P3Task:
     def observe(self) -> Tensor:
         """``[N, D]`` the learner's inputs (table in the module docstring)."""
         w, c = self.world, self.config
+        if c.name == "walk":
+            return torch.cat([self._encode(w.sensed), w.stick * c.stick_scale], 1)
         b, hd = w.blob(), w.head
         if c.name == "approach":
             return torch.stack([b[:, 0], b[:, 1], b[:, 2] / c.s_stop], 1)
@@ -141,6 +174,14 @@ class P3Task:
         if self.exposed:
             cols.append(self.mode)
         return torch.stack(cols, 1)
+
+    def _encode(self, q: Tensor) -> Tensor:
+        """walk: ``q [N, 4, 3]`` [rad] -> ``[N, 12]`` (angle - stand) / angle_scale."""
+        return ((q - self.world.stand) / self.config.angle_scale).flatten(1)
+
+    def _decode(self, u: Tensor) -> Tensor:
+        """walk: ``u [N, 12]`` -> ``[N, 4, 3]`` joint angles [rad] (the world clips them)."""
+        return self.world.stand + self.config.angle_scale * u.view(-1, 4, 3)
 
     # ------------------------------------------------------------------ controllers
     def _seek(self, stop: bool) -> tuple[Tensor, Tensor, Tensor, Tensor]:
@@ -171,6 +212,8 @@ class P3Task:
         w, c = self.world, self.config
         N = w.num_robots
         zero = torch.zeros(N, device=w.device)
+        if c.name == "walk":
+            return self._encode(trot_angles(self.clock, w.commanded_velocity(), c.walk, w.dt))
         if c.name == "approach":
             fwd, strafe, turn, tilt = self._seek(stop=True)
             return torch.stack([fwd, strafe, turn, self._norm(tilt, 1)], 1)
@@ -202,6 +245,8 @@ class P3Task:
         """``[N, O]`` the self-protective default: stand still, hold the head, mouth closed."""
         w, c = self.world, self.config
         z = torch.zeros(w.num_robots, device=w.device)
+        if c.name == "walk":
+            return torch.zeros(w.num_robots, 12, device=w.device)
         hd = w.head_cmd
         if c.name == "approach":
             return torch.stack([z, z, z, self._norm(hd[:, 1], 1)], 1)
@@ -217,6 +262,10 @@ class P3Task:
         """Execute ``a [N, O]`` (the arbitrated output): walk parameters and head targets to the
         world's motion box; an exposed state goes out into the world. Then one world step."""
         w, c = self.world, self.config
+        if c.name == "walk":
+            self.clock += 1
+            w.step(self._decode(a))
+            return
         z = torch.zeros(w.num_robots, device=w.device)
         if c.name == "approach":
             walk, head = a[:, :3], torch.stack([z, self._denorm(a[:, 3], 1), z], 1)
@@ -238,6 +287,9 @@ class P3Task:
     def outcome(self) -> tuple[Tensor, Tensor]:
         """``(done [N], success [N])`` after :meth:`apply` (bool)."""
         w, c = self.world, self.config
+        if c.name == "walk":
+            done = w.t >= c.max_steps
+            return done, done & (w.tracking() <= c.track_ok)
         if c.name == "trap":
             done = w.t >= c.max_steps
             truth = torch.where(w.trapped, float(TRAP), float(NO_TRAP))
