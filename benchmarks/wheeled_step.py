@@ -192,6 +192,8 @@ def _measure(n, args, peers, layout, noise, device, sync, steps_for):
                 cull=not args.no_cull,
                 device=device,
                 max_steps=10**9,
+                start="cycle",  # the raw-step rows' starts, so the two compare (env default: random + jitter)
+                jitter=(0.0, 0.0),
             )
             kr = steps_for(
                 n, _best(lambda: env.rollout(3, break_when_any_done=False), 1, sync)[0] / 3
