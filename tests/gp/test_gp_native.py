@@ -25,7 +25,7 @@ def _rel(a, b):
 
 
 @pytest.mark.parametrize("p,cap,d,o,ard", [(3, 12, 3, 2, False), (2, 40, 6, 1, True), (1, 7, 1, 3, False),
-                                           (5, 33, 6, 2, False)])
+                                           (5, 33, 6, 2, False), (2, 1, 2, 1, False)])
 def test_float64_trajectory_equals_torch(p, cap, d, o, ard):
     """Whole insert sequences below and past capacity (with masks, removals and skips): the same
     decisions, slots and points, the values to 1e-12 of the largest entry."""
