@@ -197,7 +197,7 @@ def train(config: Config, run: RunDir) -> dict:
         x = task.observe()
         teacher, default = task.teacher(), task.default()
         rec = dl.step(x, teacher=teacher, present=pres.present, default=default)
-        err = (rec.action - teacher).pow(2).mean(1).sqrt() > config.presence.correct_threshold
+        err = task.errant(rec.action, teacher, config.presence.correct_threshold)
         task.apply(rec.action)
         done, success = task.outcome()
         pres.update(rec.request, err)

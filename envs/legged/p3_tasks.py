@@ -257,6 +257,16 @@ class P3Task:
             cols.append(self.mode)
         return torch.stack(cols, 1)
 
+    def errant(self, action: Tensor, teacher: Tensor, threshold: float) -> Tensor:
+        """``[N]`` bool: the step is one a person would correct (``presence.correct_threshold``):
+        the executed ``action [N, O]`` is further than ``threshold`` (RMS) from ``teacher [N, O]``;
+        walk: the body is further than ``threshold`` off the joystick's course
+        (:meth:`~.p3_walk.P3Walk.off_course`: the open-loop teacher's own phase is no reference for
+        a learner walking at another phase)."""
+        if self.config.name == "walk":
+            return self.world.off_course() > threshold
+        return (action - teacher).pow(2).mean(1).sqrt() > threshold
+
     # ------------------------------------------------------------------ platform
     def apply(self, a: Tensor) -> None:
         """Execute ``a [N, O]`` (the arbitrated output): walk parameters and head targets to the

@@ -270,7 +270,8 @@ class P3Walk:
 
     State (live tensors): ``q [N, 4, 3]`` true joint angles, ``q_cmd [N, 4, 3]`` commanded,
     ``sensed [N, 4, 3]`` [rad]; ``pose [N, 3]`` (x, y, theta) [m, m, rad]; ``stick [N, 2]`` the
-    joystick; ``vel [N, 3]`` last body-frame velocity (forward, strafe [m/s], turn [rad/s]);
+    joystick; ``vel [N, 3]`` last body-frame velocity (forward, strafe [m/s], turn [rad/s]) and ``vel_avg
+    [N, 3]`` its running mean over about a cycle;
     ``t [N]`` steps in the episode, ``tick [N]`` since construction, ``episode [N]``; tracking
     sums ``seg_disp [N, 3]``, ``err_sq [N]``, ``segments [N]``.
     """
@@ -299,6 +300,7 @@ class P3Walk:
         self.pose = torch.zeros(N, 3, **z)
         self.stick = torch.zeros(N, 2, **z)
         self.vel = torch.zeros(N, 3, **z)
+        self.vel_avg = torch.zeros(N, 3, **z)
         self.t = torch.zeros(N, dtype=torch.int64, **z)
         self.tick = torch.zeros(N, dtype=torch.int64, **z)
         self.episode = torch.zeros(N, dtype=torch.int64, **z)
@@ -364,6 +366,7 @@ class P3Walk:
         self.q_cmd = torch.where(m3, stand, self.q_cmd)
         self.pose = torch.where(m1, torch.zeros_like(self.pose), self.pose)
         self.vel = torch.where(m1, torch.zeros_like(self.vel), self.vel)
+        self.vel_avg = torch.where(m1, torch.zeros_like(self.vel_avg), self.vel_avg)
         self.seg_disp = torch.where(m1, torch.zeros_like(self.seg_disp), self.seg_disp)
         self.err_sq = torch.where(m, torch.zeros_like(self.err_sq), self.err_sq)
         self.segments = torch.where(m, torch.zeros_like(self.segments), self.segments)
@@ -393,6 +396,7 @@ class P3Walk:
         self.pose = torch.cat([xy, th.unsqueeze(1)], 1)
         disp = torch.stack([dx, dy, dth], 1)
         self.vel = disp / self.dt
+        self.vel_avg = self.vel_avg + (self.vel - self.vel_avg) / c.cycle_steps
         # tracking: displacement over the segment after its settling periods
         phase = self.t % c.segment_steps  # the period just done, within its segment
         self.seg_disp = self.seg_disp + disp * (phase >= c.settle_steps).unsqueeze(1)
@@ -412,6 +416,13 @@ class P3Walk:
         ``|(measured - commanded) / top_speed|`` (3 axes); NaN before the first segment ends."""
         n = self.segments.to(self.err_sq.dtype)
         return torch.where(self.segments > 0, (self.err_sq / n.clamp_min(1)).sqrt(), torch.full_like(n, math.nan))
+
+    def off_course(self) -> Tensor:
+        """``[N]`` how far the body is from the joystick's command now: ``|(vel_avg - commanded) /
+        top_speed|`` (3 axes; ``vel_avg`` the body velocity averaged over about a cycle), 0 in a
+        segment's first ``settle_steps`` (what a person watching the robot walk would see)."""
+        e = ((self.vel_avg - self.commanded_velocity()) / self.top).norm(dim=1)
+        return torch.where(self.t % self.config.segment_steps >= self.config.settle_steps, e, torch.zeros_like(e))
 
     def feet(self) -> Tensor:
         """``[N, 4, 3]`` the feet in the body frame [m] (true angles)."""
@@ -451,5 +462,5 @@ def body_motion(old: Tensor, new: Tensor, contact_tol: float) -> Tensor:
     return torch.cat([t, th.unsqueeze(1)], 1)
 
 
-_STATE = ("q", "q_cmd", "sensed", "pose", "stick", "vel", "t", "tick", "episode", "seg_disp", "err_sq", "segments",
+_STATE = ("q", "q_cmd", "sensed", "pose", "stick", "vel", "vel_avg", "t", "tick", "episode", "seg_disp", "err_sq", "segments",
           "held")
