@@ -33,7 +33,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-__all__ = ["CompactFuzzy", "compact"]
+__all__ = ["CompactFuzzy", "CompactCentroid", "compact"]
 
 
 class CompactFuzzy(nn.Module):
@@ -170,6 +170,60 @@ class CompactFuzzy(nn.Module):
         return fused, bw.sum(-1, keepdim=True)
 
 
+class CompactCentroid(nn.Module):
+    r"""A flat exact-centroid (Mamdani) controller as level columns (see the module docstring).
+    Built by :func:`compact`; all tables are buffers. Inputs ``x [N, I]``, outputs ``[N, O]``.
+
+    Levels ``t_u = max_{r in U_u} w_r`` over constant unions of rules ``U_u`` ``[N, U]``; columns
+    ``g_c = clamp(A_c + t_{u(c)} B_c, lo_c, hi_c) ** p_c`` ``[N, C]``; ``y = (g W^m) / (g W^a)``
+    where every output's area ``g W^a`` is positive, else the default.
+
+    Min t-norm, unit rule weights (``fused``): ``w_r = min`` over the rule's edge lines
+    ``c + (x_i - x_0) s`` (the memberships before their clamp to [0, 1]: the columns' clamps do
+    it), so the levels are ``max_u min_q`` of one ``[N, 2I, L, U]`` block of lines -- gather, one
+    ``addcmul``, two reductions. Otherwise the memberships, rule strengths and levels are three
+    steps as in :class:`CompactFuzzy`. The lines are the originals' own arithmetic, so the rule
+    strengths are bit for bit theirs (a centroid is a ratio of the strengths: a tiny strength
+    with a rounding error of its size would move the output).
+
+    A sample with a NaN or infinite input gives the default, as the original does: every union
+    also holds a "poison" rule whose lines are ``0 + x_i \cdot 0`` (0, or NaN when ``x_i`` is not
+    finite), so every level, area and moment of such a sample is NaN and ``area > 0`` is False.
+    """
+
+    def __init__(self, tables: dict[str, Tensor], *, fused: bool, tnorm: str, width: int, probe_range):
+        super().__init__()
+        self.fused, self.tnorm, self.width, self.probe_range = bool(fused), tnorm, int(width), probe_range
+        self.shape = [int(v) for v in tables.pop("shape")]  # fused: [2I, L, U]; else [2, T', R', I, L, U]
+        self.has_weights = "rule_w" in tables
+        for name, t in tables.items():
+            self.register_buffer(name, t)
+        self.num_outputs = int(self.default.shape[-1])
+
+    def forward(self, x: Tensor) -> Tensor:
+        n = x.shape[0]
+        lines = torch.addcmul(self.line_c, x.index_select(1, self.line_input) - self.line_x0, self.line_s)
+        if self.fused:
+            q, lw, u = self.shape
+            t = lines.view(n, q, lw, u).amin(1)
+            t = t.amax(1) if lw > 1 else t.view(n, u)  # [N, U]
+        else:
+            _, terms, rules, k, lw, u = self.shape
+            mu = lines.view(n, 2, terms).amin(1).clamp(0.0, 1.0)
+            picked = mu.index_select(1, self.rule_idx).view(n, rules, k)
+            w = picked.prod(-1) if self.tnorm == "product" else picked.amin(-1)
+            if self.has_weights:
+                w = w * self.rule_w
+            t = w.index_select(1, self.lvl_idx)
+            t = t.view(n, lw, u).amax(1) if lw > 1 else t  # [N, U]
+        g = torch.addcmul(self.lvl_a, t.index_select(1, self.lvl_col), self.lvl_b)
+        g = g.clamp(self.lvl_lo, self.lvl_hi).pow(self.lvl_pow)  # [N, C]
+        num, den = g @ self.Wm, g @ self.Wa
+        ok = (den.amin(-1, keepdim=True) if self.num_outputs > 1 else den) > 0
+        y = torch.where(ok, num / den, self.default)
+        return y if y.dtype == x.dtype else y.to(x.dtype)
+
+
 def _partition(c) -> bool:
     """True when controller ``c`` fires with total strength exactly 1 for every input: a full
     grid of unit-weight rules (product t-norm) over inputs whose sets form strong partitions of
@@ -251,14 +305,169 @@ def _singleton_tables(c) -> dict[str, Tensor]:
             "coa_width": torch.tensor(table.shape[-1])}
 
 
-def _compact_tables(policy: nn.Module) -> CompactFuzzy | None:
+def _centroid_pieces(c) -> list[tuple]:
+    """The exact centroid's contributions ``(o, union_hi, union_lo, u0, l0, u1, l1)``: a straight
+    piece of an output set from ``(u0, l0)`` to ``(u1, l1)`` adds ``I(max_{U_hi} w) - I(max_{U_lo} w)``
+    to output ``o``'s area and moment (see the module docstring). From the controller's
+    :func:`~fuzzyrl.fuzzy.inference.centroid_plan` in float64: every (interval, rank) line, then
+    consecutive pieces of one line with the same unions joined (``I`` is additive along a line)."""
+    from .fuzzy import membership as mf
+    from .fuzzy.inference import centroid_plan, rules_by_term
+
+    sets = c.output_sets
+    params, kind, valid = sets.params.detach().double(), sets.kind, sets.valid
+    O, K = kind.shape
+    plan = centroid_plan(params, kind, valid, c.universe.double())
+    R = c.consequents.shape[0]
+    table = rules_by_term(c.consequents, K)  # [O, K, L], padding R
+    rules = [[frozenset(int(r) for r in table[o, k] if int(r) < R) for k in range(K)] for o in range(O)]
+    du = plan.du[..., 0]
+    u0 = plan.m0[..., 0] / du.clamp_min(1e-300) - 0.5 * du  # m0 = (u1^2 - u0^2) / 2 = du (u0 + u1) / 2
+    u1 = u0 + du
+    # intervals narrower than 1e-9 of the universe (rounding slivers at crossings) add < 1e-9 of it: skipped
+    du = torch.where(du > 1e-9 * (c.universe[:, 1:] - c.universe[:, :1]).double(), u1 - u0, torch.zeros_like(du))
+    # each set's line on each interval, from two interior points (as centroid_plan)
+    q = torch.stack([u0 + 0.25 * du, u0 + 0.75 * du], -1)  # [O, J, 2]
+    m = mf.evaluate(q.reshape(O, -1), params.unsqueeze(-3), kind.unsqueeze(-2), valid.unsqueeze(-2),
+                    has_gaussian=False).reshape(O, *q.shape[1:], K)  # [O, J, 2, K]
+    v0, v1 = (1.5 * m[:, :, 0] - 0.5 * m[:, :, 1]).clamp(0, 1), (1.5 * m[:, :, 1] - 0.5 * m[:, :, 0]).clamp(0, 1)
+    order = plan.order.tolist()
+    du, u0, u1, v0, v1 = du.tolist(), u0.tolist(), u1.tolist(), v0.tolist(), v1.tolist()
+    pieces, open_ = [], {}  # (o, k, unions) -> index of the piece that may be extended
+    for o in range(O):
+        for j in range(len(order[o])):
+            if du[o][j] <= 0:
+                continue
+            union = frozenset()
+            for k in order[o][j]:
+                prev, union = union, union | rules[o][k]
+                l0, l1 = v0[o][j][k], v1[o][j][k]
+                if (l0 <= 0 and l1 <= 0) or union == prev:  # zero line, or I(M) - I(M)
+                    continue
+                key = (o, k, union, prev)
+                i = open_.get(key)
+                if i is not None:
+                    *_, pu0, pl0, pu1, pl1 = pieces[i]
+                    slope, new = (pl1 - pl0) / (pu1 - pu0), (l1 - l0) / (u1[o][j] - u0[o][j])
+                    if pu1 == u0[o][j] and abs(pl1 - l0) <= 1e-12 and abs(slope - new) <= 1e-9 * max(1.0, abs(slope)):
+                        pieces[i] = (o, union, prev, pu0, pl0, u1[o][j], l1)
+                        continue
+                open_[key] = len(pieces)
+                pieces.append((o, union, prev, u0[o][j], l0, u1[o][j], l1))
+    return pieces
+
+
+def _centroid_columns(c) -> tuple[list[frozenset], dict[str, Tensor]]:
+    """The exact centroid's level unions and columns (see the module docstring and
+    :class:`CompactCentroid`), in float64: ``lvl_col [C]`` the union each column reads,
+    ``lvl_a, lvl_b, lvl_lo, lvl_hi, lvl_pow [C]`` its affine map, clamp and power, ``Wa, Wm
+    [C, O]`` its signed area and moment coefficients. Columns that are always 0 are dropped (a
+    level over an empty union is 0 and ``I(0) = 0``; ``below`` of a piece starting at 0; the
+    powers of a flat piece's ``f``) and equal ones merged."""
+    O = c.num_outputs
+    cols: dict[tuple, list[float]] = {}  # (union, a, b, lo, hi, power) -> [area per output, moment per output]
+
+    def add(union, key, o, wa, wm):
+        if union and (wa != 0.0 or wm != 0.0):
+            acc = cols.setdefault((union, *key), [0.0] * (2 * O))
+            acc[o] += wa
+            acc[O + o] += wm
+
+    for o, hi_u, lo_u, u0, l0, u1, l1 in _centroid_pieces(c):
+        d, lo, span = u1 - u0, min(l0, l1), abs(l1 - l0)
+        m0 = 0.5 * (u1 * u1 - u0 * u0)
+        # superlevel set {line > tau}: rising pieces keep [p, u1], p = u0 + d f; falling ones [u0, p], p = u1 - d f
+        q2, q3 = (-u0 * d, -d * d / 3.0) if l1 > l0 else (-u1 * d, d * d / 3.0)
+        for sign, union in ((1.0, hi_u), (-1.0, lo_u)):
+            if lo > 0:  # below = min(t, lo): area d below, moment m0 below
+                add(union, (0.0, 1.0, 0.0, lo, 1.0), o, sign * d, sign * m0)
+            if span > 0:  # f = clamp((t - lo) / span, 0, 1): area d span (f - f^2 / 2), moment (span / 2)(2 m0 f + q2 f^2 + q3 f^3)
+                fa, fb = -lo / span, 1.0 / span
+                add(union, (fa, fb, 0.0, 1.0, 1.0), o, sign * d * span, sign * span * m0)
+                add(union, (fa, fb, 0.0, 1.0, 2.0), o, -sign * 0.5 * d * span, sign * 0.5 * span * q2)
+                add(union, (fa, fb, 0.0, 1.0, 3.0), o, 0.0, sign * 0.5 * span * q3)
+    if not cols:  # nothing can ever fire: one column that is always 0 (every output gets the default)
+        cols[(frozenset([0]), 0.0, 0.0, 0.0, 0.0, 1.0)] = [0.0] * (2 * O)
+    keys = sorted(cols, key=lambda k: (sorted(k[0]), k[1:]))
+    unions = sorted({k[0] for k in keys}, key=sorted)
+    where = {u: i for i, u in enumerate(unions)}
+    col = torch.tensor([k[1:] for k in keys], dtype=torch.float64)
+    wts = torch.tensor([cols[k] for k in keys], dtype=torch.float64)
+    return unions, {"lvl_col": torch.tensor([where[k[0]] for k in keys], dtype=torch.long),
+                    **{name: col[:, i] for i, name in enumerate(("lvl_a", "lvl_b", "lvl_lo", "lvl_hi", "lvl_pow"))},
+                    "Wa": wts[:, :O], "Wm": wts[:, O:]}
+
+
+def _compact_centroid(c) -> CompactCentroid:
+    """:class:`CompactCentroid` of a flat exact-centroid controller ``c``."""
+    terms, index = _flat_terms(c.input_sets, list(range(c.num_inputs)))
+    I, T, R = c.num_inputs, terms["term_input"].numel(), c.num_rules
+    dtype = c.default.dtype
+    unions, tables = _centroid_columns(c)
+    unions = [sorted(u) + [R] for u in unions]  # R: the poison rule, in every union
+    lw = max(len(u) for u in unions)
+    lvl = torch.tensor([u + [u[0]] * (lw - len(u)) for u in unions], dtype=torch.long).t()  # [L, U]
+    # term lines: rise (x0 a, slope sr, offset cr), fall (x0 d, slope -sf, offset cf); then "any"
+    # (always 1) and one poison term per input (0 + x_i * 0)
+    x0 = torch.cat([terms["a"], terms["d"]]).double()
+    sl = torch.cat([terms["sr"], -terms["sf"]]).double()
+    off = torch.cat([terms["cr"], terms["cf"]]).double()
+    inp = torch.cat([terms["term_input"], terms["term_input"]])
+    ANY, POISON = T, T + 1  # term ids (poison of input i: POISON + i)
+    rule_terms = _rule_index(c.antecedents, index, 0, ANY, I)  # [R, I], "any" -> ANY
+    rule_terms = torch.cat([rule_terms, POISON + torch.arange(I).unsqueeze(0)])  # [R + 1, I]
+    n_terms = T + 1 + I
+
+    def line(term: Tensor, side: int) -> tuple[Tensor, ...]:
+        """(input, x0, slope, offset) of side 0 (rise) / 1 (fall) of each term id in ``term``."""
+        flat = term.reshape(-1)
+        real = flat < T
+        safe = torch.where(real, flat, 0) + side * T
+        is_any = (flat == ANY).double()
+        i = torch.where(real, inp[safe], torch.where(flat == ANY, 0, flat - POISON))
+        zero = torch.zeros_like(is_any)
+        return tuple(v.reshape(term.shape) for v in (
+            i, torch.where(real, x0[safe], zero), torch.where(real, sl[safe], zero), torch.where(real, off[safe], is_any)))
+
+    fused = c.tnorm == "min" and c._unit_weights
+    if fused:  # lines of every (slot q = 2 antecedent + side, union member, union): [2I, L, U]
+        per = rule_terms[lvl]  # [L, U, I] term ids
+        parts = [line(per[..., j], side) for j in range(I) for side in (0, 1)]
+        i, a, s, o = (torch.stack([p[k] for p in parts]) for k in range(4))
+        out = {"line_input": i.reshape(-1), "line_x0": a.reshape(-1), "line_s": s.reshape(-1), "line_c": o.reshape(-1),
+               "shape": torch.tensor([2 * I, lw, len(unions)])}
+    else:
+        ids = torch.arange(n_terms)
+        parts = [line(ids, side) for side in (0, 1)]
+        i, a, s, o = (torch.cat([p[k] for p in parts]) for k in range(4))
+        out = {"line_input": i, "line_x0": a, "line_s": s, "line_c": o, "rule_idx": rule_terms.reshape(-1),
+               "lvl_idx": lvl.reshape(-1), "shape": torch.tensor([2, n_terms, R + 1, I, lw, len(unions)])}
+        if not c._unit_weights:
+            out["rule_w"] = torch.cat([c.rule_weights, torch.ones(1, dtype=c.rule_weights.dtype)])
+    out = {k: v.to(dtype).contiguous() if v.is_floating_point() else v.contiguous() for k, v in out.items()}
+    # the columns and their sums in float64 (addcmul promotes the levels): the area and moment are
+    # sums of hundreds of signed terms, in float32 off by a few 1e-6 of the universe where the
+    # original is off by 1e-6; one cast back at the end
+    out.update({k: v.contiguous() for k, v in tables.items()}, default=c.default.clone())
+    lo, hi = torch.full((I,), -1.0), torch.full((I,), 1.0)
+    for t in range(T):  # input ranges covered by the sets (for compact's check)
+        j = int(terms["term_input"][t])
+        lo[j], hi[j] = min(float(lo[j]), float(terms["a"][t])), max(float(hi[j]), float(terms["d"][t]))
+    return CompactCentroid(out, fused=fused, tnorm=c.tnorm, width=I, probe_range=(lo, hi))
+
+
+def _compact_tables(policy: nn.Module) -> nn.Module | None:
     """The flat rule table of a controller, or None when it has no compact form."""
     from .fuzzy.controller import FuzzyController
     from .fuzzy.hierarchy import HierarchicalController
 
     if isinstance(policy, FuzzyController):
-        if not _compactable(policy, ("weighted_average", "singleton_coa")):
+        if not _compactable(policy, ("weighted_average", "singleton_coa", "centroid")):
             return None
+        if policy.defuzz == "centroid":
+            if policy.centroid != "exact" or policy.output_sets.has_gaussian:
+                return None
+            return _compact_centroid(policy)
         terms, index = _flat_terms(policy.input_sets, list(range(policy.num_inputs)))
         T = terms["term_input"].numel()
         tables = dict(terms, rule_idx=_rule_index(policy.antecedents, index, 0, T, policy.num_inputs),
@@ -313,7 +522,7 @@ def _compact_tables(policy: nn.Module) -> CompactFuzzy | None:
                         partition=all(_partition(b) for b in behaviours))
 
 
-def _probe(c: CompactFuzzy) -> Tensor:
+def _probe(c: CompactFuzzy | CompactCentroid) -> Tensor:
     """Random inputs ``[4096, I]`` over each input's set supports, widened by 20 % each side."""
     lo, hi = c.probe_range
     span = hi - lo
@@ -322,12 +531,13 @@ def _probe(c: CompactFuzzy) -> Tensor:
 
 
 def compact(policy: nn.Module, *, check: bool = True, atol: float = 1e-5) -> nn.Module:
-    """``policy`` with every compactable fuzzy controller replaced by its :class:`CompactFuzzy`.
+    """``policy`` with every compactable fuzzy controller replaced by its :class:`CompactFuzzy`
+    (or :class:`CompactCentroid`).
 
     Works on a controller itself or on any module holding controllers (a TensorDict actor):
     submodules are replaced in place, so pass a :func:`snapshot`. With ``check``, each
     replacement is compared with the original on random inputs and kept only if every output
-    agrees within ``atol`` (else the original stays, with a warning).
+    agrees within ``atol`` times ``max(1, |output|)`` (else the original stays, with a warning).
     """
     def swap(m: nn.Module) -> nn.Module:
         c = _compact_tables(m)
@@ -336,7 +546,8 @@ def compact(policy: nn.Module, *, check: bool = True, atol: float = 1e-5) -> nn.
         if check:
             x = _probe(c).to(c.default.dtype)
             with torch.no_grad():
-                err = float((c(x) - m(x)).abs().max())
+                want = m(x)
+                err = float(((c(x) - want).abs() / want.abs().clamp_min(1.0)).max())
             if not err <= atol:
                 warnings.warn(f"compact: {type(m).__name__} differs by {err:.3g} > {atol:g}; exporting it as it is",
                               stacklevel=3)
