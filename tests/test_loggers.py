@@ -124,6 +124,14 @@ def test_no_logger_writes_no_logs(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["metrics.csv"]
 
 
+def test_a_killed_rebuild_leaves_no_temporaries(tmp_path):
+    (tmp_path / "config.yaml").write_text("seed: 0\n")
+    tmp = tmp_path / "logs/exp/scalars/.loss.csv.x1y2.tmp"
+    tmp.parent.mkdir(parents=True)
+    tmp.write_text("10,0.5\n")
+    assert RunDir.open(tmp_path).path == tmp_path and not tmp.exists()
+
+
 def test_check_logger(monkeypatch):
     for kind in ("none", "csv"):
         check_logger("logger", kind)
