@@ -12,17 +12,23 @@ Compact forms (unbatched controllers, piecewise-linear input sets):
 * weighted average (height / TSK-0), flat or a :class:`~fuzzyrl.fuzzy.hierarchy.HierarchicalController`
   of weighted-average behaviours;
 * singleton COA (flat);
-* the exact Mamdani centroid (flat, ``centroid="exact"``): the closed form of
-  :func:`~fuzzyrl.fuzzy.inference.centroid_exact` re-indexed at export time. Its plan (elementary
-  intervals of the output universes, the lines of the sets on each, ranked high to low) is
-  constant; each (interval, rank) line contributes :math:`I(M_r) - I(M_{r-1})`, where the running
-  maximum :math:`M_r` of the ranks' clip heights is the max firing strength over the union of
-  the rules concluding in the sets ranked :math:`\le r` -- one gather and one max over a constant
-  table -- and :math:`I(t)` (area and moment of the line's part below level ``t``) is a
-  polynomial in ``below = min(t, lo)`` and ``f = clamp((t - lo) / span, 0, 1)``:
-  ``du below + a1 f + a2 f^2`` and ``m0 below + c1 f + c2 f^2 + c3 f^3``. Every (line, level,
-  power) is one column of ``[N, C]``: one ``addcmul``, ``clamp`` and ``pow`` give all of them and
-  two matrix products sum them into each output's area and moment (about 25 ops instead of ~100).
+* the Mamdani centroid (flat, max-min or max-product), exact or on a grid
+  (:class:`CompactCentroid`).
+
+The exact centroid, re-indexed at export time. The closed form of
+:func:`~fuzzyrl.fuzzy.inference.centroid_exact` sums, over the plan's (interval, rank) lines,
+:math:`I(M_r) - I(M_{r-1})`, where :math:`I(t)` is the area (moment) of the line's part below
+level ``t`` and :math:`M_r` the running maximum of the clip heights of the sets ranked
+:math:`\le r`. Both are constant in structure: :math:`M_r` is the max firing strength over the
+*union* of the rules concluding in those sets (one gather and one max over a constant table,
+few distinct unions), and :math:`I` is a polynomial in ``below = min(t, lo)`` and
+``f = clamp((t - lo) / span, 0, 1)``: ``du below + a1 f + a2 f^2`` and
+``m0 below + c1 f + c2 f^2 + c3 f^3`` (pieces of one line with the same unions joined: ``I``
+is additive along a line). Every (piece, level, power) is one column: one ``addcmul``,
+``clamp`` and ``pow`` give all of them, two matrix products (float64: hundreds of signed terms)
+each output's area and moment -- 17 tensor ops for a min-t-norm controller instead of ~100.
+The grid centroid: the heights by the same gather, the envelope on the controller's own grid by
+one ``minimum`` and ``max``, the trapezoid sums by two products.
 """
 
 from __future__ import annotations
@@ -171,7 +177,7 @@ class CompactFuzzy(nn.Module):
 
 
 class CompactCentroid(nn.Module):
-    r"""A flat exact-centroid (Mamdani) controller as level columns (see the module docstring).
+    r"""A flat centroid (Mamdani) controller as level columns (see the module docstring).
     Built by :func:`compact`; all tables are buffers. Inputs ``x [N, I]``, outputs ``[N, O]``.
 
     Levels ``t_u = max_{r in U_u} w_r`` over constant unions of rules ``U_u`` ``[N, U]``; columns
@@ -186,14 +192,20 @@ class CompactCentroid(nn.Module):
     strengths are bit for bit theirs (a centroid is a ratio of the strengths: a tiny strength
     with a rounding error of its size would move the output).
 
+    Grid (``centroid="grid"``): the levels are the output sets' heights (one union per set);
+    ``g = max_k min(MU_k, h_k)`` ``[N, O G]`` on the controller's own grid ``MU [O, K', G]``
+    (exact in any precision), then the same two products with the trapezoid weights.
+
     A sample with a NaN or infinite input gives the default, as the original does: every union
     also holds a "poison" rule whose lines are ``0 + x_i \cdot 0`` (0, or NaN when ``x_i`` is not
     finite), so every level, area and moment of such a sample is NaN and ``area > 0`` is False.
     """
 
-    def __init__(self, tables: dict[str, Tensor], *, fused: bool, tnorm: str, width: int, probe_range):
+    def __init__(self, tables: dict[str, Tensor], *, fused: bool, tnorm: str, width: int, probe_range,
+                 grid: bool = False):
         super().__init__()
         self.fused, self.tnorm, self.width, self.probe_range = bool(fused), tnorm, int(width), probe_range
+        self.grid = bool(grid)
         self.shape = [int(v) for v in tables.pop("shape")]  # fused: [2I, L, U]; else [2, T', R', I, L, U]
         self.has_weights = "rule_w" in tables
         for name, t in tables.items():
@@ -216,8 +228,13 @@ class CompactCentroid(nn.Module):
                 w = w * self.rule_w
             t = w.index_select(1, self.lvl_idx)
             t = t.view(n, lw, u).amax(1) if lw > 1 else t  # [N, U]
-        g = torch.addcmul(self.lvl_a, t.index_select(1, self.lvl_col), self.lvl_b)
-        g = g.clamp(self.lvl_lo, self.lvl_hi).pow(self.lvl_pow)  # [N, C]
+        if self.grid:  # envelope max_k min(mu_k(grid), h_k) [N, O, G]; the trapezoid sums in the products
+            o, k, gp = self.MU.shape
+            h = t.clamp_min(0.0).index_select(1, self.set_col).view(n, o, k, 1)
+            g = torch.minimum(h, self.MU).amax(2).view(n, o * gp).to(self.Wa.dtype)  # min, max: exact
+        else:
+            g = torch.addcmul(self.lvl_a, t.index_select(1, self.lvl_col), self.lvl_b)
+            g = g.clamp(self.lvl_lo, self.lvl_hi).pow(self.lvl_pow)  # [N, C]
         num, den = g @ self.Wm, g @ self.Wa
         ok = (den.amin(-1, keepdim=True) if self.num_outputs > 1 else den) > 0
         y = torch.where(ok, num / den, self.default)
@@ -398,12 +415,56 @@ def _centroid_columns(c) -> tuple[list[frozenset], dict[str, Tensor]]:
                     "Wa": wts[:, :O], "Wm": wts[:, O:]}
 
 
+def _grid_columns(c) -> tuple[list[frozenset], dict[str, Tensor]]:
+    """The grid centroid's tables (``centroid="grid"``, any output set shape): the union of each
+    used output set's rules, ``set_col [O K']`` the union each (output, set) reads, ``MU [O, K',
+    G]`` the sets on the controller's own grid (computed as it does; unused slots repeat a set
+    of the same output), ``Wa, Wm [O G, O]`` the trapezoid weights and weight x grid point."""
+    from .fuzzy import membership as mf
+    from .fuzzy.inference import rules_by_term
+
+    sets = c.output_sets
+    O, K = sets.kind.shape
+    R = c.consequents.shape[0]
+    table = rules_by_term(c.consequents, K)
+    dtype = c.default.dtype
+    steps = torch.linspace(0.0, 1.0, c.resolution, dtype=dtype)
+    universe = c.universe.to(dtype)
+    grid = universe[:, :1] + (universe[:, 1:] - universe[:, :1]) * steps  # [O, G], as centroid_grid
+    mu = mf.evaluate(grid, sets.params.detach().unsqueeze(-3), sets.kind.unsqueeze(-2), sets.valid.unsqueeze(-2))
+    used = [[k for k in range(K) if bool((table[o, k] < R).any()) and bool(sets.valid[o, k])] for o in range(O)]
+    width = max(max(len(u) for u in used), 1)
+    unions, slots, rows = [], [], []
+    for o in range(O):
+        ks = used[o] or [None]
+        for k in ks + [ks[0]] * (width - len(ks)):
+            if k is None:  # an output no rule names: a set that is 0 everywhere (its area is 0: the default)
+                u, row = frozenset([0]), torch.zeros(grid.shape[1], dtype=dtype)
+            else:
+                u, row = frozenset(int(r) for r in table[o, k] if int(r) < R), mu[o, :, k]
+            if u not in unions:
+                unions.append(u)
+            slots.append(unions.index(u))
+            rows.append(row)
+    wts = torch.ones(c.resolution, dtype=torch.float64)
+    wts[0] = wts[-1] = 0.5
+    G = grid.shape[1]
+    Wa, Wm = torch.zeros(O * G, O, dtype=torch.float64), torch.zeros(O * G, O, dtype=torch.float64)
+    for o in range(O):
+        Wa[o * G:(o + 1) * G, o] = wts
+        Wm[o * G:(o + 1) * G, o] = wts * grid[o].double()
+    return unions, {"set_col": torch.tensor(slots, dtype=torch.long),
+                    "MU": torch.stack(rows).reshape(O, width, G),
+                    "Wa": Wa, "Wm": Wm}
+
+
 def _compact_centroid(c) -> CompactCentroid:
     """:class:`CompactCentroid` of a flat exact-centroid controller ``c``."""
     terms, index = _flat_terms(c.input_sets, list(range(c.num_inputs)))
     I, T, R = c.num_inputs, terms["term_input"].numel(), c.num_rules
     dtype = c.default.dtype
-    unions, tables = _centroid_columns(c)
+    grid = c.centroid == "grid"
+    unions, tables = _grid_columns(c) if grid else _centroid_columns(c)
     unions = [sorted(u) + [R] for u in unions]  # R: the poison rule, in every union
     lw = max(len(u) for u in unions)
     lvl = torch.tensor([u + [u[0]] * (lw - len(u)) for u in unions], dtype=torch.long).t()  # [L, U]
@@ -453,7 +514,7 @@ def _compact_centroid(c) -> CompactCentroid:
     for t in range(T):  # input ranges covered by the sets (for compact's check)
         j = int(terms["term_input"][t])
         lo[j], hi[j] = min(float(lo[j]), float(terms["a"][t])), max(float(hi[j]), float(terms["d"][t]))
-    return CompactCentroid(out, fused=fused, tnorm=c.tnorm, width=I, probe_range=(lo, hi))
+    return CompactCentroid(out, fused=fused, tnorm=c.tnorm, width=I, probe_range=(lo, hi), grid=grid)
 
 
 def _compact_tables(policy: nn.Module) -> nn.Module | None:
@@ -465,7 +526,7 @@ def _compact_tables(policy: nn.Module) -> nn.Module | None:
         if not _compactable(policy, ("weighted_average", "singleton_coa", "centroid")):
             return None
         if policy.defuzz == "centroid":
-            if policy.centroid != "exact" or policy.output_sets.has_gaussian:
+            if policy.centroid == "exact" and policy.output_sets.has_gaussian:
                 return None
             return _compact_centroid(policy)
         terms, index = _flat_terms(policy.input_sets, list(range(policy.num_inputs)))

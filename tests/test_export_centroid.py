@@ -1,5 +1,5 @@
-"""The exact Mamdani centroid's compact export (fuzzyrl.export_compact.CompactCentroid): equal to
-the controller on random controllers (triangles, trapezoids, shoulders, vertical edges, several
+"""The Mamdani centroid's compact export (fuzzyrl.export_compact.CompactCentroid), exact and grid:
+equal to the controller on random controllers (triangles, trapezoids, shoulders, vertical edges, several
 outputs, min and product t-norms, rule weights), exact in float64, NaN/inf inputs give the default,
 and the exported files run in a process without fuzzyrl."""
 
@@ -15,7 +15,14 @@ import torch
 from fuzzyrl.export import compact, snapshot, to_exported, to_torchscript
 from fuzzyrl.export_compact import CompactCentroid
 from fuzzyrl.fuzzy import FuzzyController
-from fuzzyrl.fuzzy.membership import Variable, left_shoulder, right_shoulder, trapezoid, triangle
+from fuzzyrl.fuzzy.membership import (
+    Variable,
+    gaussian,
+    left_shoulder,
+    right_shoulder,
+    trapezoid,
+    triangle,
+)
 from fuzzyrl.fuzzy.rules import RuleBase
 
 
@@ -39,9 +46,9 @@ def _sets(g: torch.Generator, lo: float, hi: float, n: int, prefix: str) -> list
     return out
 
 
-def random_centroid(seed: int, tnorm: str, weights: bool) -> FuzzyController:
+def random_centroid(seed: int, tnorm: str, weights: bool, centroid: str = "exact") -> FuzzyController:
     """1-3 inputs on [-1, 1] with 2-5 sets, 1-3 outputs on random universes, 3-15 random rules
-    (``any`` antecedents included), exact centroid."""
+    (``any`` antecedents included), exact (or grid) centroid; with a grid, output 0 gets a gaussian."""
     g = torch.Generator().manual_seed(seed)
     n_in, n_out = (int(torch.randint(1, 4, (1,), generator=g)) for _ in range(2))
     ins = [Variable(f"x{i}", _sets(g, -1.0, 1.0, int(torch.randint(2, 6, (1,), generator=g)), f"a{i}_"), (-1, 1))
@@ -50,13 +57,16 @@ def random_centroid(seed: int, tnorm: str, weights: bool) -> FuzzyController:
     for o in range(n_out):
         lo = float(torch.randn(1, generator=g)) * 2
         hi = lo + 0.5 + 3 * float(torch.rand(1, generator=g))
-        outs.append(Variable(f"y{o}", _sets(g, lo, hi, int(torch.randint(2, 6, (1,), generator=g)), f"b{o}_"), (lo, hi)))
+        terms = _sets(g, lo, hi, int(torch.randint(2, 6, (1,), generator=g)), f"b{o}_")
+        if centroid == "grid" and o == 0:
+            terms.append(gaussian("bell", 0.6 * lo + 0.4 * hi, 0.1 * (hi - lo)))
+        outs.append(Variable(f"y{o}", terms, (lo, hi)))
     r = int(torch.randint(3, 16, (1,), generator=g))
     ante = torch.stack([torch.randint(-1, len(v.terms), (r,), generator=g) for v in ins], 1)
     cons = torch.stack([torch.randint(0, len(v.terms), (r,), generator=g) for v in outs], 1)
     w = torch.rand(r, generator=g) if weights else None
     return FuzzyController(ins, outs, RuleBase(ante, cons, weights=w), tnorm=tnorm, defuzz="centroid",
-                           default=torch.randn(n_out, generator=g).tolist())
+                           centroid=centroid, default=torch.randn(n_out, generator=g).tolist())
 
 
 def probe(m: FuzzyController, n: int, seed: int) -> torch.Tensor:
@@ -95,6 +105,22 @@ def test_compact_centroid_equals_the_controller(seed, tnorm, weights):
     assert float(((got - want).abs() / want.abs().clamp_min(1.0)).max()) <= 1e-6
     width = (m.universe[:, 1] - m.universe[:, 0]).double()
     assert float(((got.double() - exact).abs() / width).max()) <= 4e-7
+
+
+@pytest.mark.parametrize("seed,tnorm", [(0, "min"), (1, "min"), (2, "product")])
+def test_compact_grid_centroid_equals_the_controller(seed, tnorm):
+    """centroid="grid" (1001 points; gaussian output sets allowed): the same envelope on the same
+    grid, max/min exact in float32, the trapezoid sums in float64."""
+    m = random_centroid(seed, tnorm, False, centroid="grid")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        c = compact(snapshot(m))
+    assert isinstance(c, CompactCentroid) and c.grid
+    x = probe(m, 2000, seed)
+    with torch.no_grad():
+        want, got = m(x), c(x)
+    assert torch.equal(got[:9], want[:9]) and 0.2 < float(m.infer(x).fired.float().mean()) < 1.0
+    assert float(((got - want).abs() / want.abs().clamp_min(1.0)).max()) <= 1e-6
 
 
 def test_compact_centroid_program_is_small_and_keeps_any_rank():
@@ -141,6 +167,7 @@ torch.save(result, out)
 def test_exported_centroids_run_without_fuzzyrl(tmp_path):
     controllers = {f"c{seed}_{tnorm}": random_centroid(seed, tnorm, tnorm == "product") for seed, tnorm in
                    ((4, "min"), (5, "min"), (6, "product"))}
+    controllers["grid"] = random_centroid(7, "min", False, centroid="grid")
     xs, files, want = {}, {}, {}
     for name, m in controllers.items():
         x = probe(m, 200, 1)
