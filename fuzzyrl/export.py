@@ -23,6 +23,8 @@ MLP), and TensorDict policies (``TensorDictModule``, ``ProbabilisticActor``, a
 the last dim, in ``in_keys`` order, cast to the example's float dtype (bool and integer
 observations as 0/1 and their values), and returns ``out_key`` (default ``"action"``) computed
 deterministically (``ExplorationType.DETERMINISTIC``: a ``ProbabilisticActor``'s mode or mean).
+A :func:`~fuzzyrl.actors.fuzzy_actor` over vector observations of one float dtype skips the
+TensorDict round trip: one gather and one ``addcmul`` map the keys to the controller's inputs.
 
 Speed where robots run them: unbatched fuzzy controllers with piecewise-linear sets --
 weighted average (flat or hierarchical), singleton COA or the exact Mamdani centroid (flat) --
@@ -106,6 +108,53 @@ class _TensorDictCore(nn.Module):
             return self.module(td).get(self.out_key)
 
 
+class _ActorCore(nn.Module):
+    """A :func:`~fuzzyrl.actors.fuzzy_actor` without the TensorDict round trip: ``x [N, D]`` (the
+    in_keys concatenated) -> the selected inputs ``* scale + shift`` (one gather, one
+    ``addcmul``) -> the (compact) controller -> ``* out_scale + out_shift`` (skipped when 1, 0).
+    The same numbers as the actor, about 12 ops fewer per call."""
+
+    def __init__(self, controller: nn.Module, select: Tensor, scale: Tensor, shift: Tensor,
+                 out_scale: Tensor, out_shift: Tensor):
+        super().__init__()
+        self.controller = controller
+        self.register_buffer("select", select)
+        self.register_buffer("scale", scale)
+        self.register_buffer("shift", shift)
+        self.register_buffer("out_scale", out_scale)
+        self.register_buffer("out_shift", out_shift)
+        self.identity_in = bool(torch.equal(select, torch.arange(select.numel())) and (scale == 1).all()
+                                and (shift == 0).all())
+        self.identity_out = bool((out_scale == 1).all() and (out_shift == 0).all())
+
+    def forward(self, x: Tensor) -> Tensor:
+        if not self.identity_in:
+            x = torch.addcmul(self.shift, x.index_select(1, self.select), self.scale)
+        y = self.controller(x)
+        return y if self.identity_out else torch.addcmul(self.out_shift, y, self.out_scale)
+
+
+def _actor_core(module, keys: list, shapes: list, dtypes: list, dtype, out_key) -> _ActorCore | None:
+    """:class:`_ActorCore` of a (snapshot, compacted) ``fuzzy_actor`` whose observations are all
+    vectors of the float ``dtype``; None for any other TensorDict policy."""
+    from tensordict.nn import TensorDictModule
+
+    from .actors import ControllerPolicy
+
+    if not (type(module) is TensorDictModule and isinstance(module.module, ControllerPolicy)):
+        return None
+    cp = module.module
+    if (cp.population or list(module.in_keys) != keys or list(module.out_keys) != [out_key]
+            or any(len(s) != 1 for s in shapes) or any(d != dtype for d in dtypes)):
+        return None
+    offsets = torch.tensor([0] + [s[0] for s in shapes]).cumsum(0)
+    select = torch.cat([cp.inputs.index(k) + offsets[k] for k in range(len(keys))])
+    if bool((select >= offsets[-1]).any()):
+        return None
+    return _ActorCore(cp.controller, select, cp.inputs.scale.to(dtype), cp.inputs.shift.to(dtype),
+                      cp.out_scale.to(dtype), cp.out_shift.to(dtype)).eval()
+
+
 def _prepare(policy, example, out_key):
     """(snapshot core [N, I] -> [N, ...], flat example [*P, 2, I], width, population dims, out tail)."""
     if _is_td_module(policy):
@@ -128,7 +177,9 @@ def _prepare(policy, example, out_key):
         for m in module.modules():  # TanhNormal's safe tanh is a Python autograd.Function: not traceable
             if getattr(getattr(m, "distribution_class", None), "__name__", "") == "TanhNormal":
                 m.distribution_kwargs = {**getattr(m, "distribution_kwargs", {}), "safe_tanh": False}
-        core = _TensorDictCore(module, keys, shapes, dtypes, out_key).eval()
+        core = _actor_core(module, keys, shapes, dtypes, dtype, out_key)
+        if core is None:
+            core = _TensorDictCore(module, keys, shapes, dtypes, out_key).eval()
         pop: tuple[int, ...] = ()
     else:
         if example is None:

@@ -166,6 +166,8 @@ def test_tensordict_policies_export():
     with torch.no_grad():
         torch.testing.assert_close(prog(flat), actor(td.clone())["action"], rtol=0, atol=1e-6)
         assert prog(flat.view(2, 2, 10)).shape == (2, 2, 2)
+    # a fuzzy_actor skips the TensorDict round trip: the compact HFLC plus a gather and an addcmul
+    assert len([n for n in prog.graph.nodes() if n.kind().startswith("aten::")]) <= 40
     prob = fuzzy_probabilistic_actor(p1_hflc(learn_mf=True, learn_consequents=True), {"sonar": None, "beacon": [0]},
                                      Bounded(-0.3, 0.3, shape=(4, 2)), sizes={"sonar": 7}, scale=[1.0] * 7 + [-1.0])
     ep = to_exported(prob, example=td)

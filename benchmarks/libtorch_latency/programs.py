@@ -12,7 +12,9 @@ C++ line), then ``latency`` runs each file (see ``run.sh``). The controllers:
 * ``centroid_25``: 2 inputs x 5 sets (shoulders, triangles, a trapezoid), 25 rules, min t-norm,
   exact centroid over 2 outputs (5 and 3 sets: shoulders, triangles, trapezoids);
 * ``centroid_grid``: ``centroid_25`` with ``centroid="grid"`` (1001 points);
-* ``mlp``: an 8-32-32-2 tanh MLP (the floor of a non-fuzzy policy).
+* ``mlp``: an 8-32-32-2 tanh MLP (the floor of a non-fuzzy policy);
+* ``hflc_actor``: the HFLC as a TensorDict actor (``fuzzy_actor``: sonar + beacon keys, scaling);
+* ``hflc_pop4``: a population of 4 HFLCs (``batch_shape=(4,)``), input ``[4, 1, 8]``.
 
 Run it with any fuzzyrl on the path (e.g. an older checkout's, for the "before" programs).
 """
@@ -74,6 +76,10 @@ def controllers() -> dict[str, torch.nn.Module]:
         out["centroid_25" if method == "exact" else "centroid_grid"] = FuzzyController(
             [p, q], [v, w], parse_rules(text, [p, q], [v, w]), tnorm="min", defuzz="centroid", centroid=method,
             default=[0.0, 0.5])
+    from fuzzyrl.actors import fuzzy_actor
+
+    out["hflc_actor"] = fuzzy_actor(h, {"sonar": list(range(7)), "beacon": [0]}, scale=[1.0] * 7 + [-1.0])
+    out["hflc_pop4"] = p1_hflc(batch_shape=(4,))
     torch.manual_seed(3)
     out["mlp"] = torch.nn.Sequential(torch.nn.Linear(8, 32), torch.nn.Tanh(), torch.nn.Linear(32, 32),
                                      torch.nn.Tanh(), torch.nn.Linear(32, 2))
@@ -84,15 +90,26 @@ def main(out_dir: str) -> None:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     manifest = {}
+    from tensordict import TensorDict
+
     for name, policy in controllers().items():
         width = policy.num_inputs if isinstance(policy, FuzzyController) else 8  # the HFLC and the MLP read 8
+        lead = list(getattr(policy, "batch_shape", ()))
         path = out / f"{name}.pt"
-        prog = to_torchscript(policy, path, example=torch.rand(2, width))
-        x = harness_input(width)
-        with torch.no_grad():
-            want, got = policy(x), prog(x)
+        if name == "hflc_actor":  # the in_keys concatenated: 7 sonars, then the beacon (a [1] key here)
+            example = TensorDict({"sonar": torch.rand(2, 7), "beacon": torch.rand(2, 1)}, batch_size=[2])
+            prog = to_torchscript(policy, path, example=example)
+            x = harness_input(width)
+            with torch.no_grad():
+                want = policy(TensorDict({"sonar": x[:, :7], "beacon": x[:, 7:]}, batch_size=[1]))["action"]
+                got = prog(x)
+        else:
+            prog = to_torchscript(policy, path, example=torch.rand(*lead, 2, width))
+            x = harness_input(width).expand(*lead, 1, width).contiguous()
+            with torch.no_grad():
+                want, got = policy(x), prog(x)
         ops = sum(1 for n in prog.graph.nodes() if n.kind().startswith("aten::"))
-        manifest[name] = {"file": str(path), "inputs": width, "aten_ops": ops,
+        manifest[name] = {"file": str(path), "inputs": width, "lead": lead, "aten_ops": ops,
                           "python_output": [round(float(t), 6) for t in got.reshape(-1)],
                           "max_abs_vs_eager": float((want - got).abs().max())}
         print(f"{name:14s} inputs {width}  aten ops {ops:4d}  output {manifest[name]['python_output']}")

@@ -9,9 +9,12 @@ export OMP_NUM_THREADS=1
 for round in $(seq "$rounds"); do
   for name in $(python3 -c "import json,sys; print(' '.join(json.load(open(sys.argv[1] + '/manifest.json'))))" "$1"); do
     for dir in "$@"; do
-      inputs=$(python3 -c "import json,sys; print(json.load(open(sys.argv[1] + '/manifest.json'))[sys.argv[2]]['inputs'])" "$dir" "$name")
+      args=$(python3 -c "import json,sys; e = json.load(open(sys.argv[1] + '/manifest.json')).get(sys.argv[2]); print(' '.join(map(str, [e['inputs'], *e.get('lead', [])])) if e else '')" "$dir" "$name")
+      [ -z "$args" ] && continue
+      read -r inputs lead <<< "$args"
       echo "== round $round $dir $name load $(cut -d' ' -f1-3 /proc/loadavg)"
-      "$build/latency" "$dir/$name.pt" "$inputs" "$calls" "$repeats"
+      # shellcheck disable=SC2086
+      "$build/latency" "$dir/$name.pt" "$inputs" "$calls" "$repeats" $lead
     done
   done
 done
