@@ -94,11 +94,14 @@ class P3TaskConfig:
     """steps the success condition must hold"""
     walk: WalkConfig = field(default_factory=WalkConfig)
     """walk: the kinematic legs, joystick and trot teacher (fuzzyrl.envs.legged.p3_walk)"""
-    angle_scale: float = 0.5
-    """walk: joint angles are encoded as (angle - stand) / angle_scale [rad]"""
-    stick_scale: float = 1.0
+    angle_scale: float = 1.0
+    """walk: joint angles are encoded as (angle - stand) / angle_scale [rad] (a stride spans about
+    +-0.5; with the SOGP's length scale 0.3, 0.5 resolves the phase but generalises less across
+    joystick values: 4-robot sessions tracked 0.27-0.28 at 0.5 or 0.75, 0.22 at 1.0, 0.48 at 2.0)"""
+    stick_scale: float = 0.35
     """walk: the joystick is encoded as stick * stick_scale (its weight against the angles in the
-    learner's RBF distance)"""
+    learner's RBF distance; 4-robot sessions tracked 0.23 at 0.25 and 0.35, 0.28 at 0.5, 0.50 at
+    1.0 and 0.83 at 3.0: a heavy joystick leaves the learner unsure at every new joystick value)"""
     track_ok: float = 0.25
     """walk: an episode succeeds with a tracking error at most this (normalised velocity RMS)"""
 

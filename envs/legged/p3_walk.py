@@ -20,7 +20,7 @@ elbow points back) and ``-1`` on the hind legs (the knee points forward)::
     foot = hip + (xs, side sin(q2) |zs|, cos(q2) zs)          side = +1 left legs, -1 right
 
 (:func:`foot_positions`; :func:`leg_ik` inverts it in closed form, knee ``q3 >= 0``.) Joint
-limits ``[4, 3]`` are Aibo's (rotator -120..135 deg front, -135..120 deg hind; abductor
+limits ``[4, 3]`` are ERS-7-like (rotator -120..135 deg front, -135..120 deg hind; abductor
 -15..93 deg; knee -30..127 deg); a commanded angle outside them is clipped.
 
 **Motors.** Each joint servos to its commanded angle: it closes ``servo_gain`` of the error per
@@ -60,7 +60,9 @@ corners where stance meets swing.
 **Tracking**: the body-frame displacement over each joystick segment after its first
 ``settle_steps``, divided by that time, against the commanded velocity; the normalised error
 ``(measured - commanded) / top_speed`` over the three axes, RMS over the robot's segments
-(:meth:`P3Walk.tracking`).
+(:meth:`P3Walk.tracking`; standing still scores about 0.8 on uniform joysticks, the teacher
+about 0.02). :meth:`P3Walk.off_course` is the same error now, on the body velocity averaged
+over about a cycle (what a person watching the robot would correct).
 
 Shapes: ``N`` robots, ``q [N, 4, 3]`` [rad], ``pose [N, 3]`` [m, m, rad]. Every random draw is
 keyed on (seed, robot id, counter, index), so robot i sees the same world in any batch.
@@ -184,7 +186,7 @@ def hips(config: WalkConfig, device=None) -> Tensor:
 
 
 def joint_limits(device=None) -> tuple[Tensor, Tensor]:
-    """``(lo [4, 3], hi [4, 3])`` joint limits [rad] (Aibo ERS-7's, module docstring)."""
+    """``(lo [4, 3], hi [4, 3])`` joint limits [rad] (ERS-7-like, module docstring)."""
     d = math.radians
     front = [(d(-120), d(135)), (d(-15), d(93)), (d(-30), d(127))]
     hind = [(d(-135), d(120)), (d(-15), d(93)), (d(-30), d(127))]

@@ -105,6 +105,22 @@ def test_trot_walks_forward_turns_and_stands_in_place():
     assert float(w.pose[3].abs().max()) < 1e-3  # trotting in place
     assert bool((w.tracking() < 0.05).all()), w.tracking()  # the teacher tracks its joystick
     assert w.segments.tolist() == [2, 2, 2, 2]
+    assert bool((w.off_course() < 0.1).all()), w.off_course()
+
+
+def test_off_course_and_errant():
+    # standing still (the default) under a full-forward stick is off course by 1 once the segment has
+    # settled, and the task calls it errant; before settle_steps nothing is judged
+    task = P3Task(P3World(2, P3WorldConfig()), P3TaskConfig(name="walk", max_steps=10**6))
+    task.reset()
+    task.world.set_joystick(torch.tensor([[1.0, 0.0], [0.0, 0.0]]))
+    for t in range(40):
+        if t == 5:
+            assert task.world.off_course().tolist() == [0.0, 0.0]
+        task.apply(task.default())
+    assert task.world.off_course()[0].item() == pytest.approx(1.0, abs=1e-3)
+    assert task.world.off_course()[1].item() < 1e-3
+    assert task.errant(task.default(), task.teacher(), 0.3).tolist() == [True, False]
 
 
 def test_teacher_is_periodic_and_open_loop():
