@@ -175,7 +175,7 @@ def _timed(what: str, fn: Callable[[], Any], out: list[tuple[str, float, str]]) 
 def warmup(devices: tuple[str, ...] = ("cpu",), progress: Callable[[str], None] | None = None) -> list[tuple[str, float, str]]:
     """Build (or load from the caches) every kernel fuzzyrl runs: the wheeled simulator with the
     P1 and P4 presets, the soccer simulator at both levels, the fuzzy inference kernel (Warp and
-    native), and the native Fuzzy ART, Q(lambda) and GA libraries. Returns ``(what, seconds, status)``.
+    native), and the native Fuzzy ART, Q(lambda), GA and sparse online GP libraries. Returns ``(what, seconds, status)``.
     Later processes load the built modules from Warp's kernel cache and ``$FUZZYRL_CACHE_DIR``."""
     import torch
 
@@ -233,7 +233,14 @@ def warmup(devices: tuple[str, ...] = ("cpu",), progress: Callable[[str], None] 
         if not ga_native.native_available():
             raise RuntimeError(f"the native GA library did not build ({ga_native.native_error()})")
 
+    def sogp():
+        from fuzzyrl.gp import native as gp_native
+
+        if not gp_native.native_available():
+            raise RuntimeError(f"the native sparse online GP library did not build ({gp_native.native_error()})")
+
     step("native Fuzzy ART library", art)
     step("native Q(lambda) library", td)
     step("native GA offspring library", ga)
+    step("native sparse online GP library", sogp)
     return out

@@ -67,7 +67,7 @@ def test_maps_and_envs():
 def test_warmup_builds_everything():
     seen = []
     report = catalog.warmup(progress=seen.append)
-    assert [r[0] for r in report] == seen and len(report) == 8
+    assert [r[0] for r in report] == seen and len(report) == 9
     failed = [r for r in report if r[2] != "ok"]
     assert not failed, failed
 

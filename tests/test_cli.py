@@ -154,7 +154,7 @@ def test_interpolation_never_reads_the_environment(tmp_path, monkeypatch):
 
 def test_warmup_builds_every_kernel():
     out = run("warmup").stdout
-    assert out.count(": ok") == 8, out
+    assert out.count(": ok") == 9, out
 
 
 def test_export_of_a_run_with_a_broken_checkpoint_is_one_line(tmp_path):
