@@ -43,6 +43,7 @@ Warp is imported when this module is imported, never by ``import fuzzyrl``.
 from __future__ import annotations
 
 import ctypes
+import warnings
 
 import torch
 import warp as wp
@@ -391,6 +392,14 @@ class ControllerKernel:
             inline=self.build.startswith("baked"),
         )
         self._source = kernel_codegen.kernel_source(spec)
+        if self._source.count("\n") > kernel_codegen.MAX_STATEMENTS:
+            warnings.warn(
+                f"ControllerKernel: build {self.build!r} would be a {self._source.count(chr(10))}-line kernel "
+                f"(> {kernel_codegen.MAX_STATEMENTS}); this controller runs the generic kernel",
+                stacklevel=2,
+            )
+            self.build = "generic"
+            return
         self._kernel = kernel_codegen.baked_kernel(self._source, fast_math=self.build.endswith("_fast"))
         self._bk_ip = bk_ip.reshape(-1).to(dev).contiguous()
         self._bk_ip_wp = wp.from_torch(self._bk_ip)

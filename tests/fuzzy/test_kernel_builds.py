@@ -128,6 +128,16 @@ def test_build_errors():
         kernel_codegen.baked_kernel("\n" * (kernel_codegen.MAX_STATEMENTS + 2))
 
 
+def test_too_large_a_controller_keeps_the_generic_kernel(monkeypatch):
+    monkeypatch.setattr(kernel_codegen, "MAX_STATEMENTS", 50)
+    flc = reference_controller("mamdani_centroid")
+    with pytest.warns(UserWarning, match="runs the generic kernel"):
+        kernel = ControllerKernel(flc, backend="warp", build="baked")
+    assert kernel.build == "generic"
+    x = torch.rand(100, 2)
+    assert torch.allclose(kernel(x), flc(x), atol=2e-6)
+
+
 @pytest.mark.gpu
 @pytest.mark.parametrize("build", ["static", "baked", "baked_fast"])
 def test_cuda_builds_agree_with_cpu(build):
