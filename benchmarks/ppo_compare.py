@@ -6,7 +6,8 @@ has its ``results.json`` is not run again, so an interrupted comparison goes on 
 Then the runs are read back (``metrics.csv``, ``results.json``) and the baselines evaluated on
 the deterministic evaluation's starts (``eval_envs`` robots, seed + 1): uniform random actions
 and, for soccer, P0's scripted attacker FSM. Written: ``OUT.md`` (the table), ``OUT.json``
-(every number), ``OUT_return.png`` and ``OUT_success.png`` (mean and range over seeds per frames).
+(every number), ``OUT_return.png`` and ``OUT_success.png`` (mean and range over seeds per frames),
+``OUT`` = ``benchmarks/results/ppo_<task>_<date>`` unless ``--out`` says otherwise.
 
 Tasks: ``escape`` (``configs/ppo_escape_*.yaml``: Hoffmann's benchmark from random starts,
 success = escaped), ``soccer`` (``configs/ppo_soccer_*.yaml``: primitive level, success = the
@@ -119,15 +120,26 @@ def _at(run: dict, frac: float) -> float:
     return run["ret"][i]
 
 
+def _half(rs: list[dict]) -> str:
+    """Frames until a training batch's success share first reached 50 %: the median over the seeds
+    that got there, and how many did."""
+    hit = [next((f for f, v in zip(r["frames"], r["share"]) if v >= 0.5), None) for r in rs]
+    got = sorted(f for f in hit if f is not None)
+    if not got:
+        return f"never (0/{len(rs)})"
+    return f"{got[len(got) // 2] // 1000} k ({len(got)}/{len(rs)})"
+
+
 def table(task: str, runs: dict[str, list[dict]], base: dict) -> str:
     spec = TASKS[task]
     any_run = next(iter(runs.values()))[0]
     frames = any_run["summary"]["frames"]
     lines = [f"| actor | parameters | return at {frames // 5 // 1000} k frames | at {frames // 2 // 1000} k "
-             f"| last 5 iterations | {spec['what']} in the last 5 iterations | deterministic evaluation: return "
+             f"| last 5 iterations | {spec['what']} in the last 5 iterations | frames to 50 % {spec['what']} "
+             f"| deterministic evaluation: return "
              f"| {spec['what']} | " + ("collided | steps to escape" if task == "escape" else "own goals | ball reached")
              + " | wall per run |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for actor, rs in runs.items():
         ev = [r["summary"]["evaluation"] for r in rs]
         last = [sum(r["ret"][-5:]) / len(r["ret"][-5:]) for r in rs]
@@ -137,7 +149,7 @@ def table(task: str, runs: dict[str, list[dict]], base: dict) -> str:
                  if task == "escape" else
                  [_ms([e["own_goal_rate"] for e in ev], pct), _ms([e["ball_reached_rate"] for e in ev], pct)])
         cells = [f"{actor} ({len(rs)} seeds)", str(rs[0]["summary"]["parameters"]), _ms([_at(r, 0.2) for r in rs]),
-                 _ms([_at(r, 0.5) for r in rs]), _ms(last), _ms(share, pct), _ms([e["return_mean"] for e in ev]),
+                 _ms([_at(r, 0.5) for r in rs]), _ms(last), _ms(share, pct), _half(rs), _ms([e["return_mean"] for e in ev]),
                  _ms([e[spec["success"]] for e in ev], pct), *extra,
                  _ms([r["summary"]["wall_s"] for r in rs], "{:.0f}") + " s"]
         lines.append("| " + " | ".join(cells) + " |")
@@ -147,7 +159,7 @@ def table(task: str, runs: dict[str, list[dict]], base: dict) -> str:
         else:
             extra = [f"{ev['own_goal_rate']:.0%}", f"{ev['ball_reached_rate']:.0%}" if "ball_reached_rate" in ev else "-"]
         ret = f"{ev['return_mean']:.2f}" if "return_mean" in ev else "-"
-        lines.append("| " + " | ".join([name, "-", "-", "-", "-", "-", ret, f"{ev[spec['success']]:.0%}", *extra, "-"]) + " |")
+        lines.append("| " + " | ".join([name, "-", "-", "-", "-", "-", "-", ret, f"{ev[spec['success']]:.0%}", *extra, "-"]) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -176,7 +188,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--seeds", default=None, help="comma-separated (default: 0..4 escape, 0..2 soccer)")
     ap.add_argument("--actors", default="fuzzy,mlp")
     ap.add_argument("--runs", default=str(ROOT / "runs" / "ppo_compare"), help="parent of the run directories")
-    ap.add_argument("--out", default=None, help="output prefix (default benchmarks/results/ppo_<task>)")
+    ap.add_argument("--out", default=None, help="output prefix (default benchmarks/results/ppo_<task>_<date>)")
     ap.add_argument("--collect", action="store_true", help="read finished runs only, train nothing")
     args = ap.parse_args(argv)
     seeds = [int(s) for s in (args.seeds or ("0,1,2,3,4" if args.task == "escape" else "0,1,2")).split(",")]
@@ -185,7 +197,7 @@ def main(argv=None) -> dict:
         if not config_path(args.task, a).is_file():
             raise SystemExit(f"--actors: no config {config_path(args.task, a).relative_to(ROOT)}")
     runs_root = Path(args.runs)
-    out = Path(args.out or ROOT / "benchmarks" / "results" / f"ppo_{args.task}")
+    out = Path(args.out or ROOT / "benchmarks" / "results" / f"ppo_{args.task}_{time.strftime('%Y-%m-%d')}")
     torch.set_num_threads(1)
     runs = {}
     for actor in actors:
@@ -202,7 +214,8 @@ def main(argv=None) -> dict:
     text = table(args.task, runs, base)
     out.parent.mkdir(parents=True, exist_ok=True)
     pngs = plots(out, args.task, runs)
-    head = (f"PPO {args.task}: `python benchmarks/ppo_compare.py {args.task} --seeds {','.join(map(str, seeds))}` "
+    head = (f"PPO {args.task}: `python benchmarks/ppo_compare.py {args.task} --seeds {','.join(map(str, seeds))} "
+            f"--actors {','.join(actors)}` (a seed without a finished run is left out) "
             f"({time.strftime('%Y-%m-%d')}, {cpu_name()}, load {load()} at the end)\n\n")
     from fuzzyrl.runs import atomic_write_text
 
