@@ -5,7 +5,8 @@ episode_steps`` frames per iteration from the env (every robot is reset at the s
 iteration, so an iteration is one episode window per robot and a checkpoint between iterations
 resumes exactly), ``GAE`` computes advantages, a ``ReplayBuffer`` with
 ``SamplerWithoutReplacement`` serves minibatches to ``ClipPPOLoss`` for ``epochs`` passes, and
-TorchRL's ``CSVLogger`` logs (``logs/``) beside the run's ``metrics.csv``.
+a TorchRL logger (``logger``: ``csv`` by default, ``logs/ppo/scalars/``; or tensorboard, wandb, mlflow,
+none) mirrors the run's ``metrics.csv`` (:mod:`fuzzyrl.loggers`; rebuilt from it on resume).
 
 Envs:
 
@@ -48,6 +49,7 @@ import torch
 from tqdm import tqdm
 
 from fuzzyrl.config import ConfigError, check_choice, check_list, check_memory, check_range
+from fuzzyrl.loggers import LOGGERS, check_logger
 from fuzzyrl.runs import RunDir, atomic_write_text, load_checkpoint, save_checkpoint
 
 from .checks import check_wheeled_map
@@ -115,9 +117,12 @@ class Config:
     """torch threads"""
     device: str = "cpu"
     """torch device"""
+    logger: str = "csv"
+    """TorchRL logger mirroring metrics.csv under logs/ppo/: 'csv', 'tensorboard', 'wandb', 'mlflow' or 'none'"""
 
     def __post_init__(self):
         check_choice("env", self.env, ["wheeled", "soccer"])
+        check_choice("logger", self.logger, LOGGERS)
         check_choice("actor", self.actor, ["fuzzy", "mlp", "p1_hflc"])
         if self.env == "soccer" and self.actor == "p1_hflc":
             raise ConfigError("actor: 'p1_hflc' drives the wheeled robot; use 'fuzzy' or 'mlp' with env 'soccer'")
@@ -155,21 +160,11 @@ def validate(config: Config) -> None:
     check_memory("hidden", config.hidden, 4 * config.hidden * 2 * 4, what="units")
     if config.env == "wheeled":
         check_wheeled_map("map", config.map)
+    check_logger("logger", config.logger)
 
 
 check_map = check_wheeled_map
 """the check of ``fuzzyrl eval RUN --map NAME``"""
-
-
-def _truncate_logs(run: RunDir, last_frame: int | None) -> None:
-    """TorchRL's CSV logs (``logs/ppo/scalars/*.csv``, ``step,value`` lines appended) cut to the
-    rows of frames <= ``last_frame`` (None: all removed), so a resumed run holds no duplicates."""
-    from fuzzyrl.runs import atomic_write_text as write
-
-    for f in sorted((run.path / "logs").glob("*/scalars/*.csv")):
-        keep = [ln for ln in f.read_text().splitlines(keepends=True)
-                if last_frame is not None and ln.strip() and int(ln.split(",")[0]) <= last_frame]
-        write(f, "".join(keep))
 
 
 # ---------------------------------------------------------------------------------- env
@@ -324,7 +319,6 @@ def train(config: Config, run: RunDir) -> dict:
     from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
     from torchrl.objectives import ClipPPOLoss
     from torchrl.objectives.value import GAE
-    from torchrl.record.loggers import CSVLogger
 
     set_composite_lp_aggregate(False).set()
     torch.manual_seed(config.seed)
@@ -339,18 +333,17 @@ def train(config: Config, run: RunDir) -> dict:
     optim = torch.optim.Adam(loss_fn.parameters(), lr=config.lr)
     start, elapsed = 0, 0.0
     ck = run.checkpoint_path()
+    metrics = run.metrics(logger=config.logger, exp_name="ppo", step="frames", skip=("iteration",))
     if ck.is_file():  # resume: modules, optimiser, random state and the simulator's counters
         state = load_checkpoint(ck, map_location=config.device)
         actor.load_state_dict(state["actor"])
         critic.load_state_dict(state["critic"])
         optim.load_state_dict(state["optim"])
         start, elapsed = state["iteration"], state["wall_s"]
-        run.metrics().truncate(lambda row: int(row["iteration"]) <= start)
-        _truncate_logs(run, start * config.frames_per_batch)
+        metrics.truncate(lambda row: int(row["iteration"]) <= start)
         print(f"resumed from iteration {start}")
     else:  # a fresh start (also after a kill before the first checkpoint)
-        run.metrics().reset()
-        _truncate_logs(run, None)
+        metrics.reset()
     collector = Collector(env, actor, frames_per_batch=config.frames_per_batch,
                           total_frames=(config.iterations - start) * config.frames_per_batch,
                           reset_at_each_iter=True, device=config.device)
@@ -360,8 +353,6 @@ def train(config: Config, run: RunDir) -> dict:
         torch.set_rng_state(state["rng"])
     buffer = ReplayBuffer(storage=LazyTensorStorage(config.frames_per_batch),
                           sampler=SamplerWithoutReplacement(), batch_size=min(config.minibatch, config.frames_per_batch))
-    logger = CSVLogger(exp_name="ppo", log_dir=str(run.path / "logs"))
-    metrics = run.metrics()
     steps_per_epoch = max(1, config.frames_per_batch // buffer.batch_size)
     bar = tqdm(total=config.iterations, initial=start, desc=f"PPO {config.env}/{config.actor}", unit="it",
                mininterval=2.0)
@@ -393,9 +384,6 @@ def train(config: Config, run: RunDir) -> dict:
                    loss_objective=lo[0], loss_critic=lo[1], loss_entropy=lo[2],
                    loss=lo[0] + lo[1] + lo[2])
         metrics.write(row)
-        for k, v in row.items():
-            if k != "iteration" and isinstance(v, float) and math.isfinite(v):
-                logger.log_scalar(k, v, step=row["frames"])
         bar.update(1)
         bar.set_postfix(ret=f"{row['return_mean']:.2f}", loss=f"{row['loss']:.3f}")
         if it % config.checkpoint_every == 0 or it == config.iterations:
@@ -404,6 +392,7 @@ def train(config: Config, run: RunDir) -> dict:
                                  "optim": optim.state_dict(), "rng": torch.get_rng_state(), "sim": _sim_state(env)})
     bar.close()
     collector.shutdown()
+    metrics.close()
     summary = {"env": config.env, "actor": config.actor, "map": config.map if config.env == "wheeled" else None,
                "iterations": config.iterations, "frames": config.iterations * config.frames_per_batch,
                "wall_s": float(metrics.read()[-1]["wall_s"]) if metrics.read() else 0.0,
