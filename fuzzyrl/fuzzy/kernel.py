@@ -33,9 +33,13 @@ The Warp backend has builds (``build=``, :data:`BUILDS`):
   controller's parameters compiles a new kernel (about a second on CUDA; cached on disk);
 * ``"baked_fast"`` -- baked with CUDA fast math (approximate division and exp).
 
-``build="auto"`` (the default) is ``"baked"`` on CUDA and ``"generic"`` on the CPU (where each
-new controller's compile would cost seconds and the native backend is the fast path). The
-results agree with the generic kernel to float rounding (bit for bit on the CPU in the tests).
+``build="auto"`` (the default) is ``"generic"`` for now, on CUDA too: the specialised builds have
+been checked on the CPU only (bit for bit equal to the generic kernel on 72 random controllers),
+never on a GPU, and a baked single controller recompiles on every ``refresh()`` that changes its
+parameters. Pass ``build="static"`` or ``"baked"`` to use them; ``auto`` should become
+``"baked"`` on CUDA (``"static"`` for controllers that are refreshed) once
+``tests/fuzzy/test_kernel_builds.py -m gpu`` and ``benchmarks/fuzzy_kernel_gpu.py`` have run on a
+card.
 
 Warp is imported when this module is imported, never by ``import fuzzyrl``.
 """
@@ -233,7 +237,7 @@ class ControllerKernel:
             for control steps) or ``"auto"`` (native on the CPU when it compiled and loaded,
             else Warp). :attr:`backend` says which one runs.
         build: the Warp backend's build, one of :data:`BUILDS` (see the module docstring):
-            ``"auto"`` (baked on CUDA, generic on the CPU), ``"generic"``, ``"static"``,
+            ``"auto"`` (generic until the specialised builds are checked on a GPU), ``"generic"``, ``"static"``,
             ``"baked"`` or ``"baked_fast"``. :attr:`build` says which one runs.
 
     ``__call__(x: [*P, *B, I]) -> [*P, *B, O]`` (no gradients; float32, or float64 for a float64
@@ -272,7 +276,7 @@ class ControllerKernel:
         if build != "auto" and build != "generic" and backend != "warp":
             raise ValueError(f"build: {build!r} is a Warp build; the {backend!r} backend has none (use 'auto')")
         if build == "auto":
-            build = "baked" if backend == "warp" and self._cuda else "generic"
+            build = "generic"  # see the module docstring: baked on CUDA once checked on a card
         self.build = build
         self._native_lib = native.library() if backend == "native" else None  # raises with the reason
         if backend == "warp":

@@ -146,7 +146,7 @@ def test_cuda_builds_agree_with_cpu(build):
     for variant in REFERENCE:
         flc = reference_controller(variant)
         _agree(flc, torch.cat([reference_points(torch.float32)[1], _x(flc, 5000)]), build, "cuda", atol)
-        assert ControllerKernel(flc.to("cuda"), device="cuda").build == "baked"  # auto on CUDA
+        assert ControllerKernel(flc.to("cuda"), device="cuda").build == "generic"  # auto, until checked on a card
         flc.cpu()
     for case in RANDOM:
         seed, defuzz, tnorm, pop = case
