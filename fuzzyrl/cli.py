@@ -47,6 +47,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import math
 import os
 import runpy
 import sys
@@ -66,9 +67,23 @@ TRAINERS = {
 }
 """the trainers a config may name (``trainer:``); nothing else is ever imported by name"""
 
-RUNTIME_KEYS = ("threads", "device")
+RUNTIME_KEYS = ("threads", "device", "logger")
 """config keys a resumed run may change: they do not change what the run computes (a device
-change may change the rounding of what follows)"""
+change may change the rounding of what follows; a TorchRL logger switched on at resume is filled
+from metrics.csv, one switched off keeps the files it wrote)"""
+
+
+def _json_ready(value):
+    """``value`` with every non-finite float (and 0-d tensor) as ``None``: strict JSON, no NaN."""
+    if isinstance(value, dict):
+        return {k: _json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_ready(v) for v in value]
+    if hasattr(value, "item") and getattr(value, "ndim", 1) == 0:
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
 
 
 class UserError(Exception):
@@ -349,7 +364,7 @@ def cmd_train(args) -> int:
     if table.is_file():  # the human-readable results, then where everything is
         print(table.read_text())
     elif summary:
-        print(json.dumps(summary, indent=2, default=float))
+        print(json.dumps(_json_ready(summary), indent=2, default=float, allow_nan=False))
     print(f"run directory: {run.path}")
     return 0
 
@@ -428,7 +443,7 @@ def cmd_eval(args) -> int:
             raise UserError(str(err)) from None
     result = module.evaluate(run, config, map=args.map)
     if args.json:
-        print(json.dumps(result, default=float))
+        print(json.dumps(_json_ready(result), default=float, allow_nan=False))
     else:
         for k, v in result.items():
             print(f"{k}: {v}")

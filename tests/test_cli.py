@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -169,3 +170,14 @@ def test_export_of_a_run_with_a_broken_checkpoint_is_one_line(tmp_path):
     proc = run("export", str(run_dir), check=False)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr[-500:]
     assert "last.pt: refused: not a checkpoint of tensors and plain data" in proc.stderr
+
+
+def test_json_output_is_strict_json():
+    import json as _json
+
+    from fuzzyrl.cli import _json_ready
+
+    out = _json_ready({"a": float("nan"), "b": [1.5, float("inf"), {"c": torch.tensor(float("-inf"))}],
+                       "d": torch.tensor(2.0), "e": "x", "f": None, "g": 3})
+    assert out == {"a": None, "b": [1.5, None, {"c": None}], "d": 2.0, "e": "x", "f": None, "g": 3}
+    _json.loads(_json.dumps(out, allow_nan=False))

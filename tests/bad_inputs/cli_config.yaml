@@ -91,7 +91,7 @@ cases:
     kind: cli
     args: [train, --resume, run, "seeds=3"]
     files: {run/config.yaml: "maps: [p1_complex]\nseeds: 2\nsteps: 100\n", run/trainer.txt: "online_fcs\n"}
-    match: "seeds: 3 differs from the run's 2 \\(--resume run keeps the run's config\\.yaml; only threads, device may change; --extend allows raising steps\\)"
+    match: "seeds: 3 differs from the run's 2 \\(--resume run keeps the run's config\\.yaml; only threads, device, logger may change; --extend allows raising steps\\)"
   - id: resume-other-map
     kind: cli
     args: [train, --resume, run, "maps=[p1_tight]"]
