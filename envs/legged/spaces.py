@@ -37,6 +37,7 @@ from dataclasses import dataclass
 
 import torch
 
+from ..flat import flat_columns, flat_mode, flatten
 from .config import SoccerConfig
 from .ids import COMMANDS, NUM_OBJECTS
 
@@ -154,44 +155,10 @@ def observe(sim, steps: torch.Tensor, keys: Sequence[ObservationKey]) -> dict[st
     return {r.key: (steps if r.read is None else r.read(sim)) for r in keys}
 
 
-def flat_mode(flat_observation) -> tuple[bool, bool]:
-    """``(flat, keys)`` of an adapter's ``flat_observation`` argument: whether it writes the flat
-    ``"observation"`` and whether it keeps the per-key outputs. ``False`` (default): keys only;
-    ``True``: both; ``"only"``: the flat key alone (half the bytes a rollout stacks)."""
-    if isinstance(flat_observation, str) and flat_observation == "only":
-        return True, False
-    if isinstance(flat_observation, bool):
-        return flat_observation, True
-    raise ValueError(f"flat_observation: expected False, True or 'only', got {flat_observation!r}")
-
-
-def flat_columns(keys: Sequence[ObservationKey]) -> dict[str, slice]:
-    """``{key: slice}``: the columns of each key in the flat observation ``[N, D]`` (the keys'
-    order, each flattened row-major); ``D`` is the last slice's ``stop``.
-
-    >>> cols = flat_columns(observation_keys(SoccerConfig()))
-    >>> cols["local_map"], cols["feature_state"], cols["steps"]
-    (slice(0, 36, None), slice(36, 37, None), slice(46, 47, None))
-    """
-    out, start = {}, 0
-    for r in keys:
-        n = math.prod(r.shape)
-        out[r.key] = slice(start, start + n)
-        start += n
-    return out
-
-
 def flat_bounds(keys: Sequence[ObservationKey]) -> tuple[torch.Tensor, torch.Tensor]:
     """``(low, high)`` float32 ``[D]``: the rows' bounds flattened and concatenated."""
     lo, hi = zip(*(r.bounds() for r in keys))
     return (torch.cat([b.reshape(-1) for b in x]).to(torch.float32) for x in (lo, hi))
-
-
-def flatten(obs: dict[str, torch.Tensor], keys: Sequence[ObservationKey]) -> torch.Tensor:
-    """The flat observation ``[N, D]`` float32 of ``{key: [N, *shape]}``: each key flattened,
-    cast to float32 (bool -> 0.0/1.0) and concatenated in the keys' order."""
-    n = obs[keys[0].key].shape[0]
-    return torch.cat([obs[r.key].reshape(n, -1).to(torch.float32) for r in keys], dim=-1)
 
 
 def num_actions(level: str, behaviours: Sequence[str]) -> int:

@@ -63,6 +63,7 @@ from dataclasses import dataclass
 
 import torch
 
+from ..flat import flat_columns, flat_mode, flatten
 from .maps import MAX_COORD
 from .model import State
 from .robot import RobotConfig, SensorLayout
@@ -267,45 +268,10 @@ def observe(keys: list[ObservationKey], state: State) -> dict[str, torch.Tensor]
     return out
 
 
-# ---- the flat observation ------------------------------------------------------------------
-def flat_mode(flat_observation) -> tuple[bool, bool]:
-    """``(flat, keys)`` of an adapter's ``flat_observation`` argument: whether it writes the flat
-    ``"observation"`` and whether it keeps the per-key outputs. ``False`` (default): keys only;
-    ``True``: both; ``"only"``: the flat key alone (half the bytes a rollout stacks)."""
-    if isinstance(flat_observation, str) and flat_observation == "only":
-        return True, False
-    if isinstance(flat_observation, bool):
-        return flat_observation, True
-    raise ValueError(f"flat_observation: expected False, True or 'only', got {flat_observation!r}")
-
-
-def flat_columns(keys: Sequence[ObservationKey]) -> dict[str, slice]:
-    """``{key: slice}``: the columns of each key in the flat observation ``[N, D]`` (the keys'
-    order, each flattened row-major); ``D`` is the last slice's ``stop``.
-
-    >>> from fuzzyrl.envs.wheeled.robot import p1_layout
-    >>> flat_columns(observation_keys(p1_layout()))
-    {'sonar': slice(0, 7, None), 'beacon': slice(7, 10, None), 'bumper': slice(10, 11, None), 'pose': slice(11, 14, None), 'odometry': slice(14, 15, None)}
-    """
-    out, start = {}, 0
-    for k in keys:
-        n = math.prod(k.shape)
-        out[k.key] = slice(start, start + n)
-        start += n
-    return out
-
-
+# ---- the flat observation (flat_mode, flat_columns, flatten: fuzzyrl.envs.flat) ------------
 def flat_bounds(keys: Sequence[ObservationKey]) -> tuple[torch.Tensor, torch.Tensor]:
     """``(low, high)`` float32 ``[D]``: the rows' bounds concatenated in :func:`flat_columns`
     order (bool rows [0, 1])."""
     low = torch.tensor([v for k in keys for v in k.low], dtype=torch.float32)
     high = torch.tensor([v for k in keys for v in k.high], dtype=torch.float32)
     return low, high
-
-
-def flatten(obs: dict[str, torch.Tensor], keys: Sequence[ObservationKey]) -> torch.Tensor:
-    """The flat observation ``[N, D]`` float32 of per-key observations ``{key: [N, *shape]}``:
-    each flattened and cast to float32 (bool -> 0.0/1.0), concatenated in the keys' order."""
-    parts = [obs[k.key] for k in keys]
-    n = parts[0].shape[0]
-    return torch.cat([v.reshape(n, -1).to(torch.float32) for v in parts], dim=-1)
