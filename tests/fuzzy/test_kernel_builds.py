@@ -87,7 +87,7 @@ def test_large_batches_reuse_their_recorded_launch(build):
 def test_baked_matches_generic_on_random_controllers(case):
     seed, defuzz, tnorm, pop = case
     flc = random_controller(seed, defuzz, tnorm, pop)
-    _agree(flc, _x(flc), "baked")
+    assert _agree(flc, _x(flc), "baked").build == "baked"  # _agree asserts outputs and fired equal
 
 
 def test_population_refresh_reuses_the_build():
