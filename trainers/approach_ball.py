@@ -39,6 +39,7 @@ from fuzzyrl.algorithms.approach_ball import (
     PayoffWeights,
     ab_controller,
     backup_stage,
+    ball_goal_geometry,
     command_from_output,
     crisp_from_firing,
     final_payoff,
@@ -202,13 +203,7 @@ class Trials:
     def truth(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """True ball distance, ball bearing and goal bearing, each ``[P, B]`` (for the payoff)."""
         st = self.sim.state
-        pose, ball = st.pose, st.ball_pos
-        rel = ball - pose[:, :2]
-        d = rel.norm(dim=-1)
-        tb = _wrap(torch.atan2(rel[:, 1], rel[:, 0]) - pose[:, 2])
-        g = self.goal - pose[:, :2]
-        tg = _wrap(torch.atan2(g[:, 1], g[:, 0]) - pose[:, 2])
-        return tuple(v.view(self.P, self.B) for v in (d, tb, tg))
+        return tuple(v.view(self.P, self.B) for v in ball_goal_geometry(st.pose, st.ball_pos, self.goal))
 
     def command(self, firing, output, a_rule, mapping: str) -> torch.Tensor:
         """Candidate index ``[P, B]`` from the firing ``[P, B, R]``: the controller's own crisp
@@ -272,10 +267,6 @@ class Trials:
         if record:
             out["traj"] = torch.stack(traj)  # [T+1, N, 3]
         return out
-
-
-def _wrap(a: torch.Tensor) -> torch.Tensor:
-    return torch.remainder(a + math.pi, 2 * math.pi) - math.pi
 
 
 def _stats(x: torch.Tensor) -> dict:

@@ -35,6 +35,7 @@ from .learner import (
     P0GAParams,
     PayoffWeights,
     backup_stage,
+    ball_goal_geometry,
     final_payoff,
     final_terms,
     fuzzy_q_batch_update,
@@ -46,6 +47,7 @@ from .learner import (
     select_rule_actions,
     start_cells,
     step_payoff,
+    wrap_angle,
 )
 
 __all__ = [
@@ -55,5 +57,5 @@ __all__ = [
     "PARAMETRIZATIONS", "FuzzyQParams", "P0GAParams", "PayoffWeights", "backup_stage",
     "final_payoff", "final_terms", "fuzzy_q_batch_update", "gene_bounds", "genes_from_quadruples",
     "normalised_firing", "quadruples_from_genes", "reached", "select_rule_actions", "start_cells",
-    "step_payoff", "GradientParams", "blend_step", "rollout", "start_poses",
+    "step_payoff", "wrap_angle", "ball_goal_geometry", "GradientParams", "blend_step", "rollout", "start_poses",
 ]

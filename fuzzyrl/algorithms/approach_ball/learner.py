@@ -37,6 +37,8 @@ from fuzzyrl.ga import (
 from fuzzyrl.td import epsilon_greedy, fuzzy_q_update
 
 __all__ = [
+    "wrap_angle",
+    "ball_goal_geometry",
     "PayoffWeights",
     "step_payoff",
     "final_terms",
@@ -84,6 +86,21 @@ class PayoffWeights:
         check_range("payoff.reach_distance", self.reach_distance, 0.0, 10.0, low_open=True)
         check_range("payoff.reach_angle", self.reach_angle, 0.0, math.pi, low_open=True)
         check_range("payoff.d_scale", self.d_scale, 0.0, 10.0, low_open=True)
+
+
+def wrap_angle(a: Tensor) -> Tensor:
+    """Angles [rad] wrapped to [-pi, pi)."""
+    return torch.remainder(a + math.pi, 2 * math.pi) - math.pi
+
+
+def ball_goal_geometry(pose: Tensor, ball: Tensor, goal: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """True ball distance [m], ball bearing and goal bearing [rad] (robot frame), each ``[N]``,
+    from robot poses ``[N, 3]`` (x, y, heading), ball positions ``[N, 2]`` and the goal ``[2]``
+    or ``[N, 2]`` (the payoff's geometry, not what the robot perceives)."""
+    rel = ball - pose[:, :2]
+    g = goal - pose[:, :2]
+    bearing = wrap_angle(torch.atan2(rel[:, 1], rel[:, 0]) - pose[:, 2])
+    return rel.norm(dim=-1), bearing, wrap_angle(torch.atan2(g[:, 1], g[:, 0]) - pose[:, 2])
 
 
 def step_payoff(d_prev: Tensor, d: Tensor, w: PayoffWeights) -> Tensor:

@@ -55,7 +55,15 @@ from fuzzyrl.config import ConfigError, check_range
 from fuzzyrl.rng import KeyedRNG
 
 from .flc import ab_controller, command_from_output, grid_infer
-from .learner import PayoffWeights, final_payoff, final_terms, reached, step_payoff
+from .learner import (
+    PayoffWeights,
+    ball_goal_geometry,
+    final_payoff,
+    final_terms,
+    reached,
+    step_payoff,
+    wrap_angle,
+)
 
 __all__ = [
     "PPOParams",
@@ -118,10 +126,6 @@ class PPOParams:
         check_range("ppo.hidden", self.hidden, 1, 4096)
 
 
-def _wrap(a: Tensor) -> Tensor:
-    return torch.remainder(a + math.pi, 2 * math.pi) - math.pi
-
-
 # ---------------------------------------------------------------------------------- env
 def __getattr__(name: str):
     """PEP 562: :class:`ApproachBallEnv` is defined on first access, so importing this module
@@ -171,7 +175,7 @@ def _define_env():
             cells = torch.as_tensor(cells, dtype=torch.float32)
             rho, phi, psi = cells[torch.arange(E) % cells.shape[0]].unbind(-1)  # [E]
             self._offset = torch.stack([rho * torch.cos(phi), rho * torch.sin(phi)], -1).to(dev)  # [E, 2]
-            self._heading = _wrap(phi + math.pi + psi).to(dev)  # [E]
+            self._heading = wrap_angle(phi + math.pi + psi).to(dev)  # [E]
             self._rng = KeyedRNG(self.seed_value * 7919 + 3, torch.arange(E * G))
             self._full_resets = 0
             self._t = torch.zeros(E, G, dtype=torch.long, device=dev)
@@ -191,13 +195,7 @@ def _define_env():
         def truth(self) -> tuple[Tensor, Tensor, Tensor]:
             """True ball distance [m], ball bearing and goal bearing [rad], each ``[E, G]``."""
             st = self.sim.state
-            pose, ball = st.pose, st.ball_pos
-            rel = ball - pose[:, :2]
-            d = rel.norm(dim=-1)
-            tb = _wrap(torch.atan2(rel[:, 1], rel[:, 0]) - pose[:, 2])
-            g = self.goal - pose[:, :2]
-            tg = _wrap(torch.atan2(g[:, 1], g[:, 0]) - pose[:, 2])
-            return tuple(v.view(self.batch_size) for v in (d, tb, tg))
+            return tuple(v.view(self.batch_size) for v in ball_goal_geometry(st.pose, st.ball_pos, self.goal))
 
         def _observation(self) -> dict:
             lm = self.sim.local_map
