@@ -14,7 +14,8 @@ one-line :class:`ConfigError` messages.
 
 Sizes: :data:`MEMORY_BUDGET_BYTES` (16 GiB) is the most memory a config may ask for, by the
 trainer's own estimate (:func:`check_memory`); a larger run is refused with the estimate and the
-cap before anything is allocated.
+cap before anything is allocated. On a machine with more memory (a GPU with 80 GiB), the
+environment variable ``FUZZYRL_MEMORY_BUDGET_GIB`` sets another budget (:func:`memory_budget`).
 
 YAML files in ``configs/`` are presets, not a second schema. Each holds a top-level
 ``trainer:`` key (the module in :mod:`fuzzyrl.trainers` that runs it) and the fields of that
@@ -39,6 +40,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import re
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -47,10 +49,12 @@ from typing import Any, TypeVar
 __all__ = [
     "ConfigError",
     "MEMORY_BUDGET_BYTES",
+    "MEMORY_BUDGET_ENV",
     "check_range",
     "check_choice",
     "check_list",
     "check_memory",
+    "memory_budget",
     "check_finite",
     "check_interpolations",
     "resolve_paths",
@@ -68,7 +72,11 @@ class ConfigError(ValueError):
 
 
 MEMORY_BUDGET_BYTES = 16 * 2**30
-"""the most memory [bytes] one run's config may ask for, by its trainer's estimate (16 GiB)"""
+"""the most memory [bytes] one run's config may ask for, by its trainer's estimate (16 GiB), unless
+``FUZZYRL_MEMORY_BUDGET_GIB`` says otherwise (:func:`memory_budget`)"""
+
+MEMORY_BUDGET_ENV = "FUZZYRL_MEMORY_BUDGET_GIB"
+"""environment variable: the memory budget in GiB (a positive number) for this machine"""
 
 _REFERENCE = re.compile(r"\$\{[A-Za-z_][A-Za-z0-9_]*(?:\.[A-Za-z_][A-Za-z0-9_]*)*\}")
 
@@ -147,20 +155,36 @@ def _bytes(n: float) -> str:
     return f"{n:.3g} PiB"
 
 
+def memory_budget() -> float:
+    """The memory budget [bytes]: ``FUZZYRL_MEMORY_BUDGET_GIB`` GiB if that variable is set, else
+    :data:`MEMORY_BUDGET_BYTES`. A value that is not a positive finite number is a :class:`ConfigError`."""
+    raw = os.environ.get(MEMORY_BUDGET_ENV)
+    if raw is None or raw.strip() == "":
+        return float(MEMORY_BUDGET_BYTES)
+    try:
+        gib = float(raw)
+    except ValueError:
+        gib = float("nan")
+    if not (math.isfinite(gib) and gib > 0):
+        raise ConfigError(f"{MEMORY_BUDGET_ENV}: {raw!r} is not a positive number of GiB")
+    return gib * 2**30
+
+
 def check_memory(key: str, value: int, per_item_bytes: float, *, fixed_bytes: float = 0.0,
                  budget: float | None = None, what: str = "items") -> None:
     """Raise :class:`ConfigError` if ``fixed_bytes + value * per_item_bytes`` exceeds the budget.
 
     ``per_item_bytes`` is the trainer's estimate of the memory one item (learner, robot, world)
-    needs; the message gives the estimate, the budget (:data:`MEMORY_BUDGET_BYTES` unless
-    ``budget`` is given) and the largest ``value`` that fits.
+    needs; the message gives the estimate, the budget (:func:`memory_budget` unless ``budget`` is
+    given) and the largest ``value`` that fits.
     """
-    budget = MEMORY_BUDGET_BYTES if budget is None else budget
+    budget = memory_budget() if budget is None else budget
     need = fixed_bytes + float(value) * per_item_bytes
     if need > budget:
         cap = max(0, int((budget - fixed_bytes) // per_item_bytes))
         raise ConfigError(f"{key}: {value!r} {what} need about {_bytes(need)} (estimate), more than the "
-                          f"memory budget of {_bytes(budget)}; at most {cap}")
+                          f"memory budget of {_bytes(budget)}; at most {cap} (the budget is "
+                          f"{MEMORY_BUDGET_ENV} GiB where that is set)")
 
 
 def check_finite(config: Any, prefix: str = "") -> None:

@@ -229,3 +229,21 @@ def test_soccer_teleports_refuse_non_finite_or_off_field_values(kw, match):
     assert all(torch.equal(before[k], after[k]) for k in before), "a refused teleport must change nothing"
     with pytest.raises(ValueError, match=r"jitter: nan must be a finite number >= 0"):
         sim.reset(jitter=float("nan"))
+
+
+def test_memory_budget_from_the_environment(monkeypatch):
+    from fuzzyrl.config import MEMORY_BUDGET_BYTES, check_memory, memory_budget
+
+    monkeypatch.delenv("FUZZYRL_MEMORY_BUDGET_GIB", raising=False)
+    assert memory_budget() == MEMORY_BUDGET_BYTES
+    with pytest.raises(ConfigError, match=r"runs: 300 runs need about 18.8 GiB .* budget of 16 GiB; at most 256"):
+        check_memory("runs", 300, 2**26, what="runs")
+    monkeypatch.setenv("FUZZYRL_MEMORY_BUDGET_GIB", "20")
+    assert memory_budget() == 20 * 2**30
+    check_memory("runs", 300, 2**26, what="runs")  # fits the larger budget
+    with pytest.raises(ConfigError, match="budget of 20 GiB; at most 320"):
+        check_memory("runs", 400, 2**26, what="runs")
+    for bad in ("0", "-3", "lots", "nan", "inf"):
+        monkeypatch.setenv("FUZZYRL_MEMORY_BUDGET_GIB", bad)
+        with pytest.raises(ConfigError, match=f"FUZZYRL_MEMORY_BUDGET_GIB: '{bad}' is not a positive number of GiB"):
+            memory_budget()
