@@ -501,10 +501,19 @@ def sweep_rows(config: Config, results: dict) -> list[dict]:
 
 
 # ---------------------------------------------------------------------------------- evaluation
-def evaluate(run: RunDir, config: Config, map: str | None = None) -> dict:
+def evaluate(run: RunDir, config: Config, map: str | None = None, band: list[float] | None = None) -> dict:
     """The frozen ensembles (no ART, Q, U, policy or subset changes) drive ``eval_minutes`` in
-    ``map`` (default: the training map), backing up after each mistake as in training."""
+    ``map`` (default: the training map), backing up after each mistake as in training.
+
+    ``band`` scores the drive with another mistake detector than the run's ``band`` (a wider
+    training band is also an easier detector, so ensembles trained at different bands compare
+    only under one); its result file is ``eval_<map>_band<near>-<far>.json``."""
+    from dataclasses import replace
+
     map_name = map or config.map
+    other = band is not None and [float(b) for b in band] != [float(b) for b in config.band]
+    if other:
+        config = replace(config, band=[float(b) for b in band])  # validated as the config key is
     state = load_checkpoint(run.checkpoint_path(), map_location=config.device)
     sim, task = make_world(config, map_name, seed_offset=1)
     learner = build_learner(config, sim)
@@ -532,12 +541,12 @@ def evaluate(run: RunDir, config: Config, map: str | None = None) -> dict:
         drv.after_step(t, mistake, deciding, alive, sim, config)
         traj[t] = sim.state.pose[:K]
     per10 = (mistakes.double() * 10 / config.eval_minutes).tolist()
-    result = {"map": map_name, "runs": config.runs, "minutes": config.eval_minutes,
+    result = {"map": map_name, "band": list(config.band), "runs": config.runs, "minutes": config.eval_minutes,
               "clean_runs": int((mistakes == 0).sum()), "learned_runs": int(learned.sum()),
               "clean_learned_runs": int(((mistakes == 0) & learned).sum()), "mistakes_per_10min": _stats(per10),
               "minutes_to_first_mistake": _stats([float(f) * T / 60 for f in first.tolist() if f >= 0]),
               "per_run_mistakes": mistakes.tolist()}
-    tag = map_name.replace("/", "_").replace(".json", "")
+    tag = map_name.replace("/", "_").replace(".json", "") + (f"_band{config.band[0]:g}-{config.band[1]:g}" if other else "")
     sim.render_png(run.plot_path(f"eval_{tag}.png"), traj[::2], labels=[f"run {config.first_run + i}" for i in range(K)],
                    title=f"frozen ensembles in {map_name}, {config.eval_minutes:g} min")
     atomic_write_text(run.path / f"eval_{tag}.json", json.dumps(result, indent=1))
