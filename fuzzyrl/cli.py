@@ -17,7 +17,7 @@
                                           teach P2's learner at the terminal (lessons to a file)
     fuzzyrl eval RUN [--map FILE] [--json]
     fuzzyrl export RUN                    write the run's policy (TorchScript, torch.export, FLL)
-    fuzzyrl bench NAME [--json] [args]    a benchmark from benchmarks/ (NAME or "all")
+    fuzzyrl bench NAME [--json] [args]    a benchmark from benchmarks/ (NAME, or "all": the speed ones)
     fuzzyrl demo                          the main job of ``make demo``
 
 A trainer is a module ``fuzzyrl.trainers.<name>`` with a ``Config`` dataclass and
@@ -112,7 +112,21 @@ BENCHMARKS = {
     "p0": "p0_generation.py",
     "p1": "p1_learning.py",
     "p2": "p2_protocol.py",
+    "fuzzy_kernel": "fuzzy_kernel_gpu.py",
+    "wheeled_check": "wheeled_gpu_check.py",
+    "env_flat": "env_flat_observation.py",
+    "loggers": "loggers.py",
+    "p0_ablation": "p0_ablation.py",
+    "ppo": "ppo_compare.py",
+    "p3_fig4": "p3_walk_fig4.py",
 }
+"""benchmark name -> script in ``benchmarks/``"""
+
+BENCH_ALL = ("fuzzy", "wheeled", "soccer", "art", "gp", "ga", "td", "p0", "p1", "p2")
+"""what ``fuzzyrl bench all`` runs: the speed benchmarks (the others take hours or a run directory)"""
+
+BENCH_NO_JSON = ("wheeled_check", "env_flat", "loggers", "p0_ablation", "ppo", "p3_fig4")
+"""benchmarks that write markdown or plots and take no ``--json``"""
 
 
 def _config_dirs() -> list[Path]:
@@ -469,10 +483,13 @@ def cmd_export(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    names = list(BENCHMARKS) if args.name == "all" else [args.name]
+    names = list(BENCH_ALL) if args.name == "all" else [args.name]
     for name in names:
         if name not in BENCHMARKS:
             raise UserError(f"unknown benchmark {name!r} (one of: all, {', '.join(BENCHMARKS)})")
+        if name in BENCH_NO_JSON and (args.json or "--json" in args.rest):
+            raise UserError(f"bench {name}: --json is not supported (it writes markdown or plots; "
+                            f"--json works with: {', '.join(n for n in BENCHMARKS if n not in BENCH_NO_JSON)})")
         script = REPO_ROOT / "benchmarks" / BENCHMARKS[name]
         if not script.is_file():
             raise UserError(f"{script} not found (benchmarks ship with the repository checkout)")

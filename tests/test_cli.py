@@ -35,6 +35,19 @@ def test_unknown_config_and_benchmark_are_clear_errors():
     assert proc.returncode != 0 and "no config 'no-such-config'" in proc.stderr
     proc = run("bench", "nope", check=False)
     assert proc.returncode != 0 and "unknown benchmark 'nope' (one of: all, fuzzy" in proc.stderr
+    proc = run("bench", "ppo", "--json", check=False)
+    assert proc.returncode != 0 and "bench ppo: --json is not supported" in proc.stderr
+
+
+def test_every_listed_benchmark_script_exists_and_takes_help():
+    from fuzzyrl.cli import BENCH_ALL, BENCH_NO_JSON, BENCHMARKS
+
+    assert set(BENCH_ALL) <= set(BENCHMARKS) and set(BENCH_NO_JSON) <= set(BENCHMARKS)
+    listed = run("list", "benchmarks").stdout
+    for name, script in BENCHMARKS.items():
+        assert name in listed and (ROOT / "benchmarks" / script).is_file(), name
+        takes_json = '"--json"' in (ROOT / "benchmarks" / script).read_text()
+        assert takes_json == (name not in BENCH_NO_JSON), name
 
 
 def test_bench_fuzzy_quick_json():
