@@ -417,7 +417,8 @@ def results_table(config: Config, summary: dict) -> str:
         lines += [f"Frozen ensembles on {m} ({ev['minutes']:g} min each): {ev['clean_runs']} of {ev['runs']} runs "
                   f"without a mistake ({ev['clean_learned_runs']} of the {ev['learned_runs']} that had learned); "
                   f"mistakes per 10 min {_fmt(ev['mistakes_per_10min'])}; "
-                  f"minutes to the first mistake {_fmt(ev['minutes_to_first_mistake'])} (runs with one).", ""]
+                  f"minutes to the first mistake {_fmt(ev['minutes_to_first_mistake'])} (runs with one); "
+                  f"{ev.get('contacts', '-')} contact steps in {ev.get('runs_with_contact', '-')} runs.", ""]
     return "\n".join(lines)
 
 
@@ -528,6 +529,7 @@ def evaluate(run: RunDir, config: Config, map: str | None = None, band: list[flo
     traj = torch.zeros(steps, K, 3)
     alive = torch.ones(config.runs, dtype=torch.bool)
     mistakes = torch.zeros(config.runs, dtype=torch.long)
+    contacts = torch.zeros(config.runs, dtype=torch.long)  # steps ending in a contact (a mistake or not)
     for t in tqdm(range(steps), desc=f"P4 eval {map_name}", unit="step", mininterval=2.0):
         deciding = ~drv.backing
         states = learner.observe(observe(sim, config), deciding)
@@ -537,6 +539,7 @@ def evaluate(run: RunDir, config: Config, map: str | None = None, band: list[flo
         r = reward(sim, task, config)
         mistake = learner.record(states, seg, r, deciding)
         mistakes += mistake.long()
+        contacts += (deciding & sim.state.bumper).long()
         first = torch.where(mistake & (first < 0), torch.full_like(first, t), first)
         drv.after_step(t, mistake, deciding, alive, sim, config)
         traj[t] = sim.state.pose[:K]
@@ -545,7 +548,8 @@ def evaluate(run: RunDir, config: Config, map: str | None = None, band: list[flo
               "clean_runs": int((mistakes == 0).sum()), "learned_runs": int(learned.sum()),
               "clean_learned_runs": int(((mistakes == 0) & learned).sum()), "mistakes_per_10min": _stats(per10),
               "minutes_to_first_mistake": _stats([float(f) * T / 60 for f in first.tolist() if f >= 0]),
-              "per_run_mistakes": mistakes.tolist()}
+              "contacts": int(contacts.sum()), "runs_with_contact": int((contacts > 0).sum()),
+              "per_run_mistakes": mistakes.tolist(), "per_run_contacts": contacts.tolist()}
     tag = map_name.replace("/", "_").replace(".json", "") + (f"_band{config.band[0]:g}-{config.band[1]:g}" if other else "")
     sim.render_png(run.plot_path(f"eval_{tag}.png"), traj[::2], labels=[f"run {config.first_run + i}" for i in range(K)],
                    title=f"frozen ensembles in {map_name}, {config.eval_minutes:g} min")

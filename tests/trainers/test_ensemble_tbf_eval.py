@@ -1,6 +1,6 @@
 """P4's frozen evaluation scored with another mistake detector (``evaluate(..., band=...)``):
 the band given is the one that counts mistakes, the result says which, and its file does not
-replace the evaluation at the run's own band."""
+replace the evaluation at the run's own band; contacts are counted apart from mistakes."""
 
 from __future__ import annotations
 
@@ -34,3 +34,7 @@ def test_evaluate_scores_with_the_band_given(tmp_path):
     assert saved["per_run_mistakes"] == wide["per_run_mistakes"]
     assert json.loads((run.path / "eval_p4_room.json").read_text())["band"] == config.band  # not replaced
     assert tbf.evaluate(run, config, band=list(config.band))["band"] == config.band  # its own band: same file
+    assert far["contacts"] == sum(far["per_run_contacts"]) and len(far["per_run_contacts"]) == 2
+    touch = _config(runs=2, max_minutes=1.0, eval_minutes=0.3, contact_is_mistake="true")
+    only = tbf.evaluate(run, touch, band=[0.0, 100.0])  # a contact is then the only mistake
+    assert only["per_run_mistakes"] == only["per_run_contacts"]
