@@ -50,6 +50,7 @@ from fuzzyrl.algorithms.online_fcs import (
     p1_hflc,
 )
 from fuzzyrl.algorithms.online_fcs.hflc import set_learned_consequents_
+from fuzzyrl.algorithms.online_fcs.learner import FREE
 from fuzzyrl.config import ConfigError, check_choice, check_list, check_memory, check_range
 from fuzzyrl.loggers import LOGGERS, check_logger
 from fuzzyrl.runs import RunDir, atomic_write_text, load_checkpoint, save_checkpoint
@@ -120,6 +121,15 @@ class Config:
     beacon: bool = True
     """feed the goal beacon's bearing to goal seeking (false: bearing 0, so goal seeking drives
     straight on; Bonarini's corridor task of P1 fig 24 has no goal beacon)"""
+    curriculum: bool = False
+    """train on a family of maps: a learner that escapes a map goes on, with the same rule bases,
+    STM and LTM, from the start of the next map of ``maps`` (learner i starts in maps[i % len(maps)],
+    then the next, cyclically) until it escapes ``len(maps)`` maps in a row without a collision (a
+    clean lap: it is then done, and counts as a success) or ``steps`` ends. The rule base it escaped
+    its last map with is the one evaluated. False (P1): a learner stops at its first escape"""
+    eval_learners: str = "success"
+    """whose rule bases :func:`evaluate` runs: 'success' (the learners that succeeded in training;
+    all of them if none did), 'escaped' (escaped at least one map) or 'all'"""
     fcs: FCSParams = field(default_factory=FCSParams)
     """the learner's parameters (``fcs.pm=0.3``, ``fcs.use_ltm=false``, ...)"""
     sweep: Sweep = field(default_factory=Sweep)
@@ -164,6 +174,10 @@ class Config:
         check_range("trajectory_learners", self.trajectory_learners, 0)
         check_range("log_every", self.log_every, 1)
         check_choice("logger", self.logger, LOGGERS)
+        check_choice("eval_learners", self.eval_learners, ["success", "escaped", "all"])
+        if self.curriculum and self.stop != "escape":
+            raise ConfigError(f"curriculum: true needs stop: escape (got stop: {self.stop!r}): a learner moves on "
+                              "to the next map when it escapes one")
         check_range("checkpoint_every", self.checkpoint_every, 1)
         check_range("threads", self.threads, 1, 1024)
         total = len(self.grid()) * self.seeds
@@ -279,12 +293,16 @@ def train(config: Config, run: RunDir) -> dict:
     sim = make_world(config, P, config.maps, config.seed, members)
     jitter_starts(sim, config, config.seed, members)
     hflc, learner = build_learner(config, sim.model.robot, P, members)
+    cur = curriculum_start(config, learner, members) if config.curriculum else None
     start_step, traj = 0, []
     ck = run.checkpoint_path()
     metrics = run.metrics(logger=config.logger, exp_name="online_fcs")
     if ck.is_file():  # resume
         state = load_checkpoint(ck, map_location=config.device)
         learner.load_state_dict(state["learner"])
+        if cur is not None:
+            cur = {k: v.to(config.device) for k, v in state["curriculum"].items()}
+            sim.model.map_id.copy_(cur["map"].to(sim.model.map_id))
         for name, value in state["sim"].items():
             getattr(sim.state, name).copy_(value)
         start_step, traj = state["step"], list(state["trajectory"].unbind(0)) if state["trajectory"].numel() else []
@@ -299,6 +317,8 @@ def train(config: Config, run: RunDir) -> dict:
     t = start_step - 1  # (a run resumed at its end writes the same last step again)
     for t in bar:
         learning_step(sim, learner, config.beacon)
+        if cur is not None:
+            curriculum_step(config, sim, learner, cur)
         if t % 10 == 0:
             traj.append(sim.state.pose[:K].clone())
         if first_solve:  # the sweep: a learner is done once its first situation is solved
@@ -316,13 +336,13 @@ def train(config: Config, run: RunDir) -> dict:
             metrics.write(row)
             bar.set_postfix(escaped=f"{row['escaped']:.2f}", gens=f"{row['generations_mean']:.1f}")
         if (t + 1) % config.checkpoint_every == 0:
-            _checkpoint(run, learner, sim, t + 1, traj)
+            _checkpoint(run, learner, sim, t + 1, traj, cur)
         if bool(done.all()):
             break
     bar.close()
     metrics.close()
-    _checkpoint(run, learner, sim, t + 1, traj)
-    summary = summarize(config, learner, t + 1)
+    _checkpoint(run, learner, sim, t + 1, traj, cur)
+    summary = summarize(config, learner, t + 1, cur)
     atomic_write_text(run.path / "results.json", json.dumps(summary, indent=1))
     atomic_write_text(run.path / "trials.json", json.dumps(learner.trials))
     atomic_write_text(run.path / "results.md", results_table(summary))
@@ -338,15 +358,62 @@ def train(config: Config, run: RunDir) -> dict:
     return {k: v for k, v in summary.items() if k != "learners"}
 
 
-def _checkpoint(run: RunDir, learner: OnlineFCS, sim, step: int, traj: list) -> None:
+def _checkpoint(run: RunDir, learner: OnlineFCS, sim, step: int, traj: list, cur: dict | None = None) -> None:
     save_checkpoint(run.checkpoint_path(), {
         "step": step,
         "learner": learner.state_dict(),
         "sim": {n: getattr(sim.state, n) for n in sim.state.tensor_fields()},
         "trajectory": torch.stack(traj) if traj else torch.zeros(0),
+        **({"curriculum": cur} if cur is not None else {}),
     })
     if hasattr(run, "on_checkpoint"):  # a `fuzzyrl sweep` trial: tells Ray Tune
         run.on_checkpoint(step)
+
+
+# ---------------------------------------------------------------------------------- curriculum
+def curriculum_start(config: Config, learner: OnlineFCS, members: torch.Tensor) -> dict:
+    """The per-learner state of ``curriculum: true`` (all ``[P]`` unless said):
+
+    ``map`` index into ``maps`` of the map the learner is in; ``escapes`` maps escaped so far;
+    ``streak`` escapes in a row without a collision; ``entry`` the learner's situation count when it
+    entered its map (no new situation by the escape = a clean escape); ``seen`` its last escape
+    step as last seen (the learner overwrites ``escape_step`` at each escape); ``consequents
+    [P, R, 2]`` the rule base it escaped its last map with (its initial one until then); ``done``
+    a clean lap (``len(maps)`` clean escapes in a row)."""
+    dev = learner.device
+    return dict(map=(members % len(config.maps)).to(dev), escapes=torch.zeros(learner.P, dtype=torch.long, device=dev),
+                streak=torch.zeros(learner.P, dtype=torch.long, device=dev), entry=learner.situations.clone(),
+                seen=learner.escape_step.clone(), consequents=learner.consequents().clone(),
+                done=torch.zeros(learner.P, dtype=torch.bool, device=dev))
+
+
+def curriculum_step(config: Config, sim, learner: OnlineFCS, cur: dict) -> None:
+    """After a learning step: the learners that escaped their map in it count the escape; unless
+    that made a clean lap, they go on from the (jittered) start of their next map, driving freely
+    with an empty STM and the rule bases, LTM and counters they have (``cur`` is updated in place)."""
+    escaped = learner.escape_step != cur["seen"]
+    if not bool(escaped.any()):
+        return
+    cur["seen"] = learner.escape_step.clone()
+    clean = learner.situations == cur["entry"]
+    cur["escapes"] += escaped.long()
+    cur["streak"] = torch.where(escaped, torch.where(clean, cur["streak"] + 1, 0), cur["streak"])
+    cur["consequents"] = torch.where(escaped.view(-1, 1, 1), learner.consequents(), cur["consequents"])
+    cur["done"] |= escaped & (cur["streak"] >= len(config.maps))
+    move = escaped & ~cur["done"]
+    if not bool(move.any()):
+        return
+    cur["map"] = torch.where(move, (cur["map"] + 1) % len(config.maps), cur["map"])
+    moved = move.to(sim.model.map_id.device)
+    sim.model.map_id[moved] = cur["map"][move].to(sim.model.map_id)  # the kernels read map_id in place
+    sim.reset(moved, jitter=tuple(config.start_jitter))  # the next map's start; odometry restarts at 0
+    learner.phase = torch.where(move, FREE, learner.phase)
+    learner.stm_count = torch.where(move, 0, learner.stm_count)
+    learner.back_ptr = torch.where(move, 0, learner.back_ptr)
+    learner.trial_kind = torch.where(move, 0, learner.trial_kind)  # a trial that escaped: its rule base stays
+    learner.relapse = torch.where(move, False, learner.relapse)
+    learner.solve_odometry = torch.where(move, -1e9, learner.solve_odometry)  # (odometry was reset)
+    cur["entry"] = torch.where(move, learner.situations, cur["entry"])
 
 
 # ---------------------------------------------------------------------------------- results
@@ -358,14 +425,18 @@ def _stats(values: list[float]) -> dict:
     return {"n": len(values), "mean": float(t.mean()), "sd": sd, "min": float(t.min()), "max": float(t.max())}
 
 
-def summarize(config: Config, learner: OnlineFCS, steps: int) -> dict:
+def summarize(config: Config, learner: OnlineFCS, steps: int, cur: dict | None = None) -> dict:
     """``results.json``: totals, per-cell and per-learner numbers. A learner's ``escape_minutes``
-    is the simulated time of its escape, or ``None`` (JSON null) if it never escaped; its
+    is the simulated time of its (last) escape, or ``None`` (JSON null) if it never escaped; its
     ``gave_up`` counts the situations it ended unsolved after ``fcs.give_up_after`` generations
-    (the total ``gave_up`` is over all learners, the other totals over those that succeeded)."""
+    (the total ``gave_up`` is over all learners, the other totals over those that succeeded).
+    With ``cur`` (``curriculum: true``) success is a clean lap, and each learner has its maps
+    escaped, clean escapes in a row and the map it ended in."""
     changed = learner.rules_changed()
     escaped = learner.escape_step >= 0
     ok = escaped if config.stop == "escape" else learner.solved > 0
+    if cur is not None:
+        ok = cur["done"].clone()
     if config.max_generations:
         ok &= learner.generations < config.max_generations
     gens = learner.generations.tolist()
@@ -381,7 +452,9 @@ def summarize(config: Config, learner: OnlineFCS, steps: int) -> dict:
                      ltm_hits=int(learner.ltm_hits[i]), ltm_trials=int(learner.ltm_trials[i]),
                      situations=int(learner.situations[i]), gave_up=int(learner.gave_up[i]),
                      escape_minutes=float(learner.escape_step[i]) * 0.1 / 60 if bool(escaped[i]) else None,
-                     **{f"rules_{n}": int(changed[n][i]) for n in changed})
+                     **{f"rules_{n}": int(changed[n][i]) for n in changed},
+                     **({} if cur is None else dict(maps_escaped=int(cur["escapes"][i]), clean_streak=int(cur["streak"][i]),
+                                                    map=config.maps[int(cur["map"][i])])))
                 for i in range(learner.P)]
     good = [x for x in learners if x["success"]]
     return {
@@ -393,6 +466,9 @@ def summarize(config: Config, learner: OnlineFCS, steps: int) -> dict:
         "gave_up": _stats([x["gave_up"] for x in learners]),
         "escape_minutes": _stats([x["escape_minutes"] for x in good if x["escaped"]]),
         "cells": cells, "learners": learners,
+        **({} if cur is None else {"curriculum": dict(
+            clean_laps=int(cur["done"].sum()), maps_escaped=_stats([x["maps_escaped"] for x in learners]),
+            escaped_any=sum(x["maps_escaped"] > 0 for x in learners))}),
     }
 
 
@@ -411,6 +487,11 @@ def results_table(summary: dict) -> str:
     lines += [f"| LTM hits | {_fmt(summary['ltm_hits'])} |",
               f"| situations given up (fcs.give_up_after), all learners | {_fmt(summary['gave_up'])} |",
               f"| simulated minutes to escape | {_fmt(summary['escape_minutes'])} |", ""]
+    if "curriculum" in summary:
+        c = summary["curriculum"]
+        lines += [f"curriculum over {len(summary['maps'])} maps: {c['clean_laps']} of {summary['learners_total']} learners "
+                  f"made a clean lap, {c['escaped_any']} escaped at least one map; maps escaped per learner "
+                  f"{_fmt(c['maps_escaped'])}", ""]
     if summary["learners_total"] <= 40:
         lines += ["| learner | success | GA generations | situations | given up | LTM hits | OA / LWF / RWF rules changed |",
                   "|---|---|---|---|---|---|---|"]
@@ -537,10 +618,12 @@ def evaluate(run: RunDir, config: Config, map: str | None = None) -> dict:
     each from jittered starts: success (escaped with no collision), collisions, distance, and path
     repeatability (share of runs whose path stays within W/2 on average of the learner's medoid
     run). The learners that succeeded in training are evaluated (all of them if none did)."""
-    state = load_checkpoint(run.checkpoint_path(), map_location=config.device)["learner"]
-    cons = state["consequents"]
-    ok = state["escape_step"] >= 0 if config.stop == "escape" else state["solved"] > 0
-    chosen = torch.nonzero(ok).flatten() if bool(ok.any()) else torch.arange(cons.shape[0])
+    cons, ok, escaped = _learned(config, load_checkpoint(run.checkpoint_path(), map_location=config.device))
+    if config.eval_learners == "escaped":
+        ok = escaped
+    chosen = torch.nonzero(ok).flatten()
+    if config.eval_learners == "all" or not bool(ok.any()):
+        chosen = torch.arange(cons.shape[0], device=cons.device)
     cons = cons[chosen]
     P = cons.shape[0]
     S = config.eval_starts
@@ -580,6 +663,18 @@ def evaluate(run: RunDir, config: Config, map: str | None = None) -> dict:
     return result
 
 
+def _learned(config: Config, ck: dict) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """A checkpoint's learned rule bases ``[P, R, 2]``, which succeeded in training ``[P]`` and
+    which escaped a map ``[P]``. With a curriculum: the rule base each learner escaped its last map
+    with, and a clean lap as success."""
+    if "curriculum" in ck:
+        cur = ck["curriculum"]
+        return cur["consequents"], cur["done"], cur["escapes"] > 0
+    state = ck["learner"]
+    escaped = state["escape_step"] >= 0
+    return state["consequents"], escaped if config.stop == "escape" else state["solved"] > 0, escaped
+
+
 def _repeatability(path: torch.Tensor, member: torch.Tensor, tol: float) -> float:
     """Share of runs whose path keeps within ``tol`` [m] on average of its learner's medoid run.
 
@@ -607,11 +702,10 @@ def export(run: RunDir, config: Config) -> list[Path]:
     from fuzzyrl.export import to_exported, to_torchscript
     from fuzzyrl.fuzzy.fll import dump_fll
 
-    state = load_checkpoint(run.checkpoint_path(), map_location="cpu")["learner"]
-    ok = state["escape_step"] >= 0 if config.stop == "escape" else state["solved"] > 0
+    cons, ok, _ = _learned(config, load_checkpoint(run.checkpoint_path(), map_location="cpu"))
     i = int(torch.nonzero(ok).flatten()[0]) if bool(ok.any()) else 0
     learned = p1_hflc(batch_shape=(1,), initial=config.initial)
-    set_learned_consequents_(learned, state["consequents"][i : i + 1])
+    set_learned_consequents_(learned, cons[i : i + 1])
     hflc = p1_hflc(initial=config.initial)  # unbatched, for export
     for name in hflc.behaviour_names:
         hflc.behaviours[name].consequents.copy_(learned.behaviours[name].consequents[0])
