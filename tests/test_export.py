@@ -274,7 +274,7 @@ def test_p4_exported_ensembles_equal_the_live_frozen_ensembles(tmp_path, monkeyp
     draws its tie-break u from a keyed stream, the export uses u = 0.5, so u is pinned here)."""
     from fuzzyrl.rng import KeyedRNG
     from fuzzyrl.runs import RunDir, load_checkpoint
-    from trainers import ensemble_tbf as p4
+    from fuzzyrl.trainers import ensemble_tbf as p4
 
     config = p4.Config(runs=3, max_minutes=1.0, log_every=50, checkpoint_every=200, plots=False)
     run = RunDir(tmp_path / "run")
