@@ -512,7 +512,7 @@ def cmd_demo(args) -> int:
 
 
 def cmd_teach(args) -> int:
-    from fuzzyrl.trainers.q_teaching import teach_main
+    from fuzzyrl.trainers.teach import teach_main
 
     return teach_main(list(args.rest))
 

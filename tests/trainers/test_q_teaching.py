@@ -14,7 +14,8 @@ import torch
 pytest.importorskip("warp")
 from fuzzyrl.config import ConfigError, load_config  # noqa: E402
 from fuzzyrl.runs import RunDir, load_checkpoint  # noqa: E402
-from fuzzyrl.trainers.q_teaching import Config, LessonError, read_lessons, teach_main, train  # noqa: E402
+from fuzzyrl.trainers.q_teaching import Config, LessonError, read_lessons, train  # noqa: E402
+from fuzzyrl.trainers.teach import teach_main  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 # 3 learners, one trial per play: 5 lessons, 5 + 5 greedy trials and 5 autonomous episodes each
