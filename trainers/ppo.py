@@ -77,8 +77,9 @@ class Config:
     """robots (wheeled) or fields (soccer) simulated side by side"""
     episode_steps: int = 256
     """T: control steps per iteration and episode limit (each iteration resets every robot)"""
-    start_jitter: list[float] = field(default_factory=lambda: [0.10, 0.50])
-    """wheeled: std of the random start pose (m, rad) around the map's start poses"""
+    start_jitter: list[float] = field(default_factory=lambda: [0.05, 0.30])
+    """wheeled: std of the random start pose (m, rad) around the map's start poses (the env's
+    default; at (0.10, 0.50) up to 12 % of the starts of a narrow map such as ``p1_tight`` touch a wall)"""
     noise: bool = True
     """wheeled: sensor and motion noise"""
     iterations: int = 40
