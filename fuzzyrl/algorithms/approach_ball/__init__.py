@@ -5,7 +5,9 @@ membership quadruples.
 * :mod:`.flc` -- the AB controller (:func:`ab_controller`), its inputs, rule grid, output
   singletons and the command mapping;
 * :mod:`.learner` -- eq 3 payoff, fuzzy Q over ``B`` parallel trials, start cells and the backup
-  schedule, the GA's parameters and gene codings.
+  schedule, the GA's parameters and gene codings;
+* :mod:`.trials` -- :class:`~.trials.Trials`, ``P`` controllers x ``B`` trials on one SoccerSim
+  (fuzzy Q-learning or fixed consequents, eq 3 payoff).
 
 The trainer ``fuzzyrl.trainers.approach_ball`` wires these to ``fuzzyrl.envs.legged.SoccerSim``.
 """
