@@ -127,6 +127,10 @@ class Config:
     then the next, cyclically) until it escapes ``len(maps)`` maps in a row without a collision (a
     clean lap: it is then done, and counts as a success) or ``steps`` ends. The rule base it escaped
     its last map with is the one evaluated. False (P1): a learner stops at its first escape"""
+    curriculum_keep: str = "last"
+    """with ``curriculum``, the rule base of a learner that is frozen, evaluated and exported: 'last'
+    (the one it escaped its last map with) or 'clean' (the last one that escaped a map without a
+    collision; 'last' for a learner that never did)"""
     eval_learners: str = "success"
     """whose rule bases :func:`evaluate` runs: 'success' (the learners that succeeded in training;
     all of them if none did), 'escaped' (escaped at least one map) or 'all'"""
@@ -175,6 +179,7 @@ class Config:
         check_range("log_every", self.log_every, 1)
         check_choice("logger", self.logger, LOGGERS)
         check_choice("eval_learners", self.eval_learners, ["success", "escaped", "all"])
+        check_choice("curriculum_keep", self.curriculum_keep, ["last", "clean"])
         if self.curriculum and self.stop != "escape":
             raise ConfigError(f"curriculum: true needs stop: escape (got stop: {self.stop!r}): a learner moves on "
                               "to the next map when it escapes one")
@@ -378,13 +383,14 @@ def curriculum_start(config: Config, learner: OnlineFCS, members: torch.Tensor) 
     ``streak`` escapes in a row without a collision; ``entry`` the learner's situation count when it
     entered its map (no new situation by the escape = a clean escape); ``seen`` its last escape
     step as last seen (the learner overwrites ``escape_step`` at each escape); ``consequents
-    [P, R, 2]`` the rule base it escaped its last map with (its initial one until then); ``done``
-    a clean lap (``len(maps)`` clean escapes in a row)."""
+    [P, R, 2]`` the rule base it escaped its last map with (its initial one until then);
+    ``clean_escapes`` and ``clean_consequents [P, R, 2]`` the same for escapes without a collision;
+    ``done`` a clean lap (``len(maps)`` clean escapes in a row)."""
     dev = learner.device
-    return dict(map=(members % len(config.maps)).to(dev), escapes=torch.zeros(learner.P, dtype=torch.long, device=dev),
-                streak=torch.zeros(learner.P, dtype=torch.long, device=dev), entry=learner.situations.clone(),
-                seen=learner.escape_step.clone(), consequents=learner.consequents().clone(),
-                done=torch.zeros(learner.P, dtype=torch.bool, device=dev))
+    zeros = lambda: torch.zeros(learner.P, dtype=torch.long, device=dev)  # noqa: E731
+    return dict(map=(members % len(config.maps)).to(dev), escapes=zeros(), streak=zeros(), entry=learner.situations.clone(),
+                seen=learner.escape_step.clone(), consequents=learner.consequents().clone(), clean_escapes=zeros(),
+                clean_consequents=learner.consequents().clone(), done=torch.zeros(learner.P, dtype=torch.bool, device=dev))
 
 
 def curriculum_step(config: Config, sim, learner: OnlineFCS, cur: dict) -> None:
@@ -399,6 +405,8 @@ def curriculum_step(config: Config, sim, learner: OnlineFCS, cur: dict) -> None:
     cur["escapes"] += escaped.long()
     cur["streak"] = torch.where(escaped, torch.where(clean, cur["streak"] + 1, 0), cur["streak"])
     cur["consequents"] = torch.where(escaped.view(-1, 1, 1), learner.consequents(), cur["consequents"])
+    cur["clean_escapes"] += (escaped & clean).long()
+    cur["clean_consequents"] = torch.where((escaped & clean).view(-1, 1, 1), learner.consequents(), cur["clean_consequents"])
     cur["done"] |= escaped & (cur["streak"] >= len(config.maps))
     move = escaped & ~cur["done"]
     if not bool(move.any()):
@@ -453,8 +461,8 @@ def summarize(config: Config, learner: OnlineFCS, steps: int, cur: dict | None =
                      situations=int(learner.situations[i]), gave_up=int(learner.gave_up[i]),
                      escape_minutes=float(learner.escape_step[i]) * 0.1 / 60 if bool(escaped[i]) else None,
                      **{f"rules_{n}": int(changed[n][i]) for n in changed},
-                     **({} if cur is None else dict(maps_escaped=int(cur["escapes"][i]), clean_streak=int(cur["streak"][i]),
-                                                    map=config.maps[int(cur["map"][i])])))
+                     **({} if cur is None else dict(maps_escaped=int(cur["escapes"][i]), clean_escapes=int(cur["clean_escapes"][i]),
+                                                    clean_streak=int(cur["streak"][i]), map=config.maps[int(cur["map"][i])])))
                 for i in range(learner.P)]
     good = [x for x in learners if x["success"]]
     return {
@@ -468,6 +476,7 @@ def summarize(config: Config, learner: OnlineFCS, steps: int, cur: dict | None =
         "cells": cells, "learners": learners,
         **({} if cur is None else {"curriculum": dict(
             clean_laps=int(cur["done"].sum()), maps_escaped=_stats([x["maps_escaped"] for x in learners]),
+            clean_escapes=_stats([x["clean_escapes"] for x in learners]),
             escaped_any=sum(x["maps_escaped"] > 0 for x in learners))}),
     }
 
@@ -655,21 +664,30 @@ def evaluate(run: RunDir, config: Config, map: str | None = None) -> dict:
         "collision_rate": float((sim.state.collisions > 0).float().mean()),
         "mean_distance_m": float(sim.state.odometry.mean()),
         "repeatability": repeat,
+        "learner_success_rate": success.reshape(P, S * len(maps)).float().mean(-1).tolist(),
     }
     tag = (map or "train").replace("/", "_").replace(".json", "")
     sim.render_png(run.plot_path(f"eval_{Path(tag).name}.png"), path.new_zeros(0) if path.numel() == 0 else
                    torch.cat([path[:, : min(S, n)], torch.zeros(path.shape[0], min(S, n), 1)], -1),
                    title=f"learned controller of learner {int(chosen[0])}, {S} starts")
+    if P > 1 and len(maps) == 1 and path.numel():  # where each learner's first run ends (up to 40)
+        first = path[:, : min(P, 40) * S : S]
+        sim.render_png(run.plot_path(f"eval_{Path(tag).name}_learners.png"),
+                       torch.cat([first, torch.zeros(first.shape[0], first.shape[1], 1)], -1),
+                       title=f"first start of each of {first.shape[1]} learners")
     return result
 
 
 def _learned(config: Config, ck: dict) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """A checkpoint's learned rule bases ``[P, R, 2]``, which succeeded in training ``[P]`` and
-    which escaped a map ``[P]``. With a curriculum: the rule base each learner escaped its last map
-    with, and a clean lap as success."""
+    which escaped a map ``[P]``. With a curriculum: the rule base ``curriculum_keep`` names, and a
+    clean lap as success."""
     if "curriculum" in ck:
         cur = ck["curriculum"]
-        return cur["consequents"], cur["done"], cur["escapes"] > 0
+        cons = cur["consequents"]
+        if config.curriculum_keep == "clean":
+            cons = torch.where((cur["clean_escapes"] > 0).view(-1, 1, 1), cur["clean_consequents"], cons)
+        return cons, cur["done"], cur["escapes"] > 0
     state = ck["learner"]
     escaped = state["escape_step"] >= 0
     return state["consequents"], escaped if config.stop == "escape" else state["solved"] > 0, escaped

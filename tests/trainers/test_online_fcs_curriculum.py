@@ -39,7 +39,9 @@ def test_curriculum_moves_a_learner_on_until_a_clean_lap(tmp_path):
     x = ck["sim"]["pose"][:, 0]
     assert 2.0 < x[0] < 3.0 and 1.0 < x[1] < 2.0  # in the exit box of the map each one moved to
     assert ck["curriculum"]["done"].tolist() == [True, True]
-    assert res["evaluation"]["random_maze:1x2:0"]["learner_ids"] == [0, 1]
+    ev = res["evaluation"]["random_maze:1x2:0"]
+    assert ev["learner_ids"] == [0, 1] and len(ev["learner_success_rate"]) == 2
+    assert sum(ev["learner_success_rate"]) / 2 == pytest.approx(ev["success_rate"])
     # without the curriculum each stops at its first escape, in the map it started in
     run = cli("train", *common, "--runs", str(tmp_path / "p1"))
     res = json.loads((run / "results.json").read_text())
@@ -78,6 +80,22 @@ def test_curriculum_step_counts_clean_escapes_and_resets_the_moved_learner():
     T.curriculum_step(config, sim, learner, cur)
     assert cur["streak"].tolist() == [2, 0, 0] and cur["done"].tolist() == [True, False, False]
     assert learner.phase[0] == T.DONE and cur["map"].tolist() == [1, 0, 0]
+    # learner 2 escapes cleanly with rule base A, then after a collision with B: 'last' keeps B, 'clean' A
+    a = learner.consequents().clone()
+    learner.escape_step[2] = 50
+    T.curriculum_step(config, sim, learner, cur)
+    b = a.clone()
+    b[:, 0] = (b[:, 0] + 1) % 4
+    learner.set_consequents(b, torch.ones(3, dtype=torch.bool))
+    learner.situations[2] += 1
+    learner.escape_step[2] = 60
+    T.curriculum_step(config, sim, learner, cur)
+    assert cur["clean_escapes"].tolist() == [2, 0, 1] and cur["escapes"].tolist() == [2, 1, 2]
+    ck = {"curriculum": cur}
+    last, ok, escaped = T._learned(config, ck)
+    assert torch.equal(last[2], b[2]) and ok.tolist() == [True, False, False] and escaped.tolist() == [True, True, True]
+    clean, _, _ = T._learned(load_config(T.Config, "configs/p1_smoke.yaml", [MAPS, "curriculum_keep=clean"]), ck)
+    assert torch.equal(clean[2], a[2]) and torch.equal(clean[1], last[1])  # learner 1 never escaped cleanly
 
 
 def test_curriculum_needs_stop_escape():
