@@ -89,8 +89,12 @@ class Config:
     its control period is the simulator's (0.3 s for the Pioneer preset)"""
     speed: float = 0.1524
     """constant linear speed (m/s)"""
-    band: list[float] = field(default_factory=lambda: [0.3, 1.0])
-    """allowed distance (m) from the laser to the nearest wall on the right or ahead (choice)"""
+    band: list[float] = field(default_factory=lambda: [0.25, 1.2])
+    """allowed distance (m) from the laser to the nearest wall on the right or ahead (choice: swept
+    on 30 runs per arm, benchmarks/results/p4_band_2026-12-22.md and p4_eval_2026-12-22.md; 0.3-1.0
+    learns in 17 of 30 runs, 0.25-1.2 in 29; scored at 0.25-1.2, its frozen ensembles are as clean
+    in the training room as those trained at 0.3-1.0, and less clean in the unseen room, 15 vs 22
+    of 30, not significantly; they do not hold 0.3-1.0)"""
     sector_deg: list[float] = field(default_factory=lambda: [-90.0, 0.0])
     """body angles of the laser beams that measure that distance: right to straight ahead (choice)"""
     contact_is_mistake: bool = True

@@ -3,9 +3,9 @@ simulator, resume == uninterrupted, frozen evaluation in the unseen room.
 
 The learning test: 8 runs in P4's room with experiment 2's config (eq 19, noise on); >= 7 of 8
 (80 %) learn by P4's criterion, 10 simulated minutes without a mistake, within BUDGET simulated
-minutes (measured 2026-12-13: 8 of 8, runs 0-7 of experiment 2; with eq 18 only 2 of these 8
-learn within 90 minutes, see the README). About 4 min on one core; deterministic, as every run
-is keyed.
+minutes (at the 0.25-1.2 m band, the default since 2026-12-22: runs 0-7 of experiment 2 all
+learn, in 8.1-26.8 min, benchmarks/results/p4_band_2026-12-22.md; at the earlier 0.3-1.0 m band
+also 8 of 8, measured 2026-12-13). About 4 min on one core; deterministic, as every run is keyed.
 """
 
 from __future__ import annotations
