@@ -6,6 +6,7 @@
   default where it differs, and the doc (``fuzzyrl show CONFIG``).
 * :func:`maps` / :func:`envs` -- the built-in maps (with their size and walls) and the registered
   environments (``fuzzyrl list maps|envs``).
+* :data:`BENCHMARKS` -- the benchmark scripts ``fuzzyrl bench NAME`` runs (``fuzzyrl list benchmarks``).
 * :func:`warmup` -- build every Warp kernel module and native library once, so the first real
   run does not pay for it (``fuzzyrl warmup``; the first ``SoccerEnv`` takes ~25 s cold).
 
@@ -23,7 +24,35 @@ import typing
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
-__all__ = ["ConfigField", "config_fields", "show_config", "maps", "envs", "warmup"]
+__all__ = ["BENCHMARKS", "BENCH_ALL", "BENCH_NO_JSON", "ConfigField", "config_fields", "show_config", "maps", "envs",
+           "warmup"]
+
+BENCHMARKS = {
+    "fuzzy": "fuzzy_inference.py",
+    "wheeled": "wheeled_step.py",
+    "soccer": "soccer_step.py",
+    "art": "fuzzy_art.py",
+    "gp": "gp_sogp.py",
+    "ga": "ga_operators.py",
+    "td": "td_qlambda.py",
+    "p0": "p0_generation.py",
+    "p1": "p1_learning.py",
+    "p2": "p2_protocol.py",
+    "fuzzy_kernel": "fuzzy_kernel_gpu.py",
+    "wheeled_check": "wheeled_gpu_check.py",
+    "env_flat": "env_flat_observation.py",
+    "loggers": "loggers.py",
+    "p0_ablation": "p0_ablation.py",
+    "ppo": "ppo_compare.py",
+    "p3_fig4": "p3_walk_fig4.py",
+}
+"""benchmark name -> script in ``benchmarks/``"""
+
+BENCH_ALL = ("fuzzy", "wheeled", "soccer", "art", "gp", "ga", "td", "p0", "p1", "p2")
+"""what ``fuzzyrl bench all`` runs: the speed benchmarks (the others take hours or a run directory)"""
+
+BENCH_NO_JSON = ("wheeled_check", "env_flat", "loggers", "p0_ablation", "ppo", "p3_fig4")
+"""benchmarks that write markdown or plots and take no ``--json``"""
 
 
 class ConfigField(NamedTuple):

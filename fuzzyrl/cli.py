@@ -53,6 +53,8 @@ import runpy
 import sys
 from pathlib import Path
 
+from .catalog import BENCH_ALL, BENCH_NO_JSON, BENCHMARKS
+
 __all__ = ["main", "BENCHMARKS", "TRAINERS", "RUNTIME_KEYS", "UserError", "UserExit", "find_configs", "resolve_config"]
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -100,34 +102,6 @@ class UserExit(SystemExit):
 
     def __str__(self) -> str:
         return self.message
-
-BENCHMARKS = {
-    "fuzzy": "fuzzy_inference.py",
-    "wheeled": "wheeled_step.py",
-    "soccer": "soccer_step.py",
-    "art": "fuzzy_art.py",
-    "gp": "gp_sogp.py",
-    "ga": "ga_operators.py",
-    "td": "td_qlambda.py",
-    "p0": "p0_generation.py",
-    "p1": "p1_learning.py",
-    "p2": "p2_protocol.py",
-    "fuzzy_kernel": "fuzzy_kernel_gpu.py",
-    "wheeled_check": "wheeled_gpu_check.py",
-    "env_flat": "env_flat_observation.py",
-    "loggers": "loggers.py",
-    "p0_ablation": "p0_ablation.py",
-    "ppo": "ppo_compare.py",
-    "p3_fig4": "p3_walk_fig4.py",
-}
-"""benchmark name -> script in ``benchmarks/``"""
-
-BENCH_ALL = ("fuzzy", "wheeled", "soccer", "art", "gp", "ga", "td", "p0", "p1", "p2")
-"""what ``fuzzyrl bench all`` runs: the speed benchmarks (the others take hours or a run directory)"""
-
-BENCH_NO_JSON = ("wheeled_check", "env_flat", "loggers", "p0_ablation", "ppo", "p3_fig4")
-"""benchmarks that write markdown or plots and take no ``--json``"""
-
 
 def _config_dirs() -> list[Path]:
     dirs = [Path.cwd() / "configs", REPO_ROOT / "configs"]
