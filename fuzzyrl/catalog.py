@@ -45,13 +45,14 @@ BENCHMARKS = {
     "p0_ablation": "p0_ablation.py",
     "ppo": "ppo_compare.py",
     "p3_fig4": "p3_walk_fig4.py",
+    "p1_arms": "p1_arms.py",
 }
 """benchmark name -> script in ``benchmarks/``"""
 
 BENCH_ALL = ("fuzzy", "wheeled", "soccer", "art", "gp", "ga", "td", "p0", "p1", "p2")
 """what ``fuzzyrl bench all`` runs: the speed benchmarks (the others take hours or a run directory)"""
 
-BENCH_NO_JSON = ("wheeled_check", "env_flat", "loggers", "p0_ablation", "ppo", "p3_fig4")
+BENCH_NO_JSON = ("wheeled_check", "env_flat", "loggers", "p0_ablation", "ppo", "p3_fig4", "p1_arms")
 """benchmarks that write markdown or plots and take no ``--json``"""
 
 
