@@ -4,6 +4,8 @@
 # row without a collision or the budget ends; the rule base it escaped its last map with is frozen.
 # Train: random 4x4 mazes (1 m cells) seeds 1-6 and the 0.83 m corridor. Held out (never trained
 # on): the tight maze (0.6 m U-turns), random 4x4 mazes seeds 101-110, the 1.25 and 1.67 m corridors.
+# Measured (benchmarks/results/p1_generalise_2026-12-22.md): 27 of 35 learners escape a training map; frozen,
+# tight 0 %, random seeds 101-110 33 %, corridors 37 % (P1's complex-maze rule bases: 0 / 7 / 13 %).
 trainer: online_fcs
 maps: [random_maze:4x4:1, random_maze:4x4:2, random_maze:4x4:3, random_maze:4x4:4, random_maze:4x4:5,
        random_maze:4x4:6, corridor_083]
