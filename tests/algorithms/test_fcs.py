@@ -177,7 +177,7 @@ def _obs(P, front=2.0, side=2.0, bumper=False, odometry=0.0):
 def test_side_clearance_and_eq10_follow_l1_l2():
     from fuzzyrl.algorithms.online_fcs import FCSParams, OnlineFCS, p1_hflc
 
-    diag = _learner()
+    diag = OnlineFCS(p1_hflc(batch_shape=(1,)), FCSParams(side_default="diagonal"), robot_width=0.25, robot_length=0.25)
     # sqrt(0.25^2 + 0.25^2) = 0.35355: X1 = X2 = 0.10355 m, eq 10 = 0.25 + pi 0.25 / 2 + 0.35355
     assert diag.x1.item() == pytest.approx(0.10355, abs=1e-5) and diag.x2.item() == pytest.approx(0.10355, abs=1e-5)
     assert diag.base_criterion.item() == pytest.approx(0.25 + math.pi * 0.125 + 0.35355, abs=1e-5)

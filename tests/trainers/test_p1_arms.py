@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[2]
 SMOKE = str(ROOT / "configs" / "p1_smoke.yaml")
 STEPS = 600
 # a: the defaults; b: a per-learner field (same learner group as a); c: a shared field (own group)
-ARMS = {"a": ["seeds=2"], "b": ["seeds=2", "fcs.side_l1=0.3", "fcs.side_l2=0.3"], "c": ["seeds=3", "fcs.min_backing=0.25"]}
+ARMS = {"a": ["seeds=2"], "b": ["seeds=2", "fcs.side_l1=0.45", "fcs.side_l2=0.45"], "c": ["seeds=3", "fcs.min_backing=0.25"]}
 KEYS = ("generations", "situations", "ltm_hits", "ltm_trials", "gave_up")
 
 

@@ -65,12 +65,16 @@ class FCSParams:
     """L1 [m] for X1 = L1 - W (default: from ``side_default``)"""
     side_l2: float | None = None
     """L2 [m] for X2 = L2 - W (default: from ``side_default``)"""
-    side_default: str = "diagonal"
-    """L1 = L2 where not given: ``"diagonal"`` = sqrt(W^2 + length^2), the reach of the far corner
-    of a W x length body turning about one side (X1 = X2 = 0.10 m for P1's 25 cm robot; a
-    *(choice)*: P1's figure 8 that defines L1, L2 is illegible), or ``"length"`` = the robot length
-    (X1 = X2 = 0 for a robot as long as it is wide: the side condition of FB never binds; before
-    issue #15). L also enters eq 10 as max(L1, L2)"""
+    side_default: str = "length"
+    """L1 = L2 where not given (a *(choice)*: P1's figure 8 that defines L1, L2 is illegible):
+    ``"length"`` = the robot length (X1 = X2 = 0 for a robot as long as it is wide, so the side
+    condition of FB never binds; eq 10 = 0.893 m for P1's 25 cm robot), or ``"diagonal"`` =
+    sqrt(W^2 + length^2), the reach of the far corner of a W x length body turning about one side
+    (X1 = X2 = 0.10 m, eq 10 = 0.996 m; the default from issue #15 until 2026-12-22). L also enters
+    eq 10 as max(L1, L2). Measured (``benchmarks/results/p1_fbsb_2026-12-22.md``, 30 seeds per arm):
+    generations rise with L (0.25, 0.30, 0.354, 0.45 m); "length" vs "diagonal" 19 vs 14 of 30
+    escape the complex maze at 57.8 vs 85.1 generations, and 17 vs 17 of 36 pass the corridors at
+    52.2 vs 78.4 (Mann-Whitney p = 0.048 all learners, 0.033 escaped)"""
     stm_size: int = 2000
     """short-term memory: actions kept for backing"""
     ltm_capacity: int = 2000
