@@ -15,7 +15,7 @@
                                           a grid x seeds as trials, on Ray Tune or in process
     fuzzyrl teach OUT [--plays ...] [--config YAML] [--force] [key=value ...]
                                           teach P2's learner at the terminal (lessons to a file)
-    fuzzyrl eval RUN [--map FILE] [--json]
+    fuzzyrl eval RUN [--map FILE] [--band NEAR FAR] [--json]
     fuzzyrl export RUN                    write the run's policy (TorchScript, torch.export, FLL)
     fuzzyrl bench NAME [--json] [args]    a benchmark from benchmarks/ (NAME, or "all": the speed ones)
     fuzzyrl demo                          the main job of ``make demo``
@@ -429,7 +429,18 @@ def cmd_eval(args) -> int:
             module.check_map("--map", args.map)
         except ConfigError as err:
             raise UserError(str(err)) from None
-    result = module.evaluate(run, config, map=args.map)
+    extra = {}
+    if args.band is not None:
+        import inspect
+
+        if "band" not in inspect.signature(module.evaluate).parameters:
+            raise UserError(f"eval --band: trainer {module.__name__.rsplit('.', 1)[-1]} has no distance band "
+                            "(only ensemble_tbf, P4, takes one)")
+        near, far = args.band
+        if not (math.isfinite(near) and math.isfinite(far) and 0 <= near < far):
+            raise UserError(f"eval --band: {near:g} {far:g} is not a band [m]: need 0 <= NEAR < FAR, both finite")
+        extra["band"] = [near, far]
+    result = module.evaluate(run, config, map=args.map, **extra)
     if args.json:
         print(json.dumps(_json_ready(result), default=float, allow_nan=False))
     else:
@@ -536,6 +547,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("eval", help="evaluate a run's learned controller")
     p.add_argument("run")
     p.add_argument("--map", help="a built-in map name or a map file")
+    p.add_argument("--band", nargs=2, type=float, metavar=("NEAR", "FAR"),
+                   help="P4: score the frozen ensembles with another distance band [m] (own result file)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_eval)
     p = sub.add_parser("export", help="export a run's policy")

@@ -194,3 +194,21 @@ def test_json_output_is_strict_json():
                        "d": torch.tensor(2.0), "e": "x", "f": None, "g": 3})
     assert out == {"a": None, "b": [1.5, None, {"c": None}], "d": 2.0, "e": "x", "f": None, "g": 3}
     _json.loads(_json.dumps(out, allow_nan=False))
+
+
+def test_eval_band_is_checked_before_the_run_is_touched(tmp_path):
+    from fuzzyrl.config import config_to_yaml
+    from fuzzyrl.trainers import ensemble_tbf, online_fcs
+
+    for name, module in (("p4", ensemble_tbf), ("p1", online_fcs)):
+        d = tmp_path / name
+        (d / "checkpoints").mkdir(parents=True)
+        (d / "config.yaml").write_text(config_to_yaml(module.Config()))
+        (d / "trainer.txt").write_text(module.__name__.rsplit(".", 1)[-1] + "\n")
+        (d / "checkpoints" / "last.pt").write_bytes(b"never read")
+    proc = run("eval", str(tmp_path / "p1"), "--band", "0.3", "1.0", check=False)
+    assert proc.returncode == 2 and "eval --band: trainer online_fcs has no distance band" in proc.stderr, proc.stderr
+    for near, far in (("1.0", "0.5"), ("-0.1", "1"), ("0.2", "nan")):
+        proc = run("eval", str(tmp_path / "p4"), "--band", near, far, check=False)
+        assert proc.returncode == 2 and "is not a band [m]: need 0 <= NEAR < FAR" in proc.stderr, proc.stderr
+    assert not any((tmp_path / "p4").glob("eval_*"))  # nothing written
