@@ -50,7 +50,6 @@ from fuzzyrl.algorithms.online_fcs import (
     p1_hflc,
 )
 from fuzzyrl.algorithms.online_fcs.hflc import set_learned_consequents_
-from fuzzyrl.algorithms.online_fcs.learner import FREE
 from fuzzyrl.config import ConfigError, check_choice, check_list, check_memory, check_range
 from fuzzyrl.loggers import LOGGERS, check_logger
 from fuzzyrl.runs import RunDir, atomic_write_text, load_checkpoint, save_checkpoint
@@ -415,12 +414,7 @@ def curriculum_step(config: Config, sim, learner: OnlineFCS, cur: dict) -> None:
     moved = move.to(sim.model.map_id.device)
     sim.model.map_id[moved] = cur["map"][move].to(sim.model.map_id)  # the kernels read map_id in place
     sim.reset(moved, jitter=tuple(config.start_jitter))  # the next map's start; odometry restarts at 0
-    learner.phase = torch.where(move, FREE, learner.phase)
-    learner.stm_count = torch.where(move, 0, learner.stm_count)
-    learner.back_ptr = torch.where(move, 0, learner.back_ptr)
-    learner.trial_kind = torch.where(move, 0, learner.trial_kind)  # a trial that escaped: its rule base stays
-    learner.relapse = torch.where(move, False, learner.relapse)
-    learner.solve_odometry = torch.where(move, -1e9, learner.solve_odometry)  # (odometry was reset)
+    learner.drive_on(move)
     cur["entry"] = torch.where(move, learner.situations, cur["entry"])
 
 

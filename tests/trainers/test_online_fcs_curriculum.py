@@ -51,6 +51,7 @@ def test_curriculum_moves_a_learner_on_until_a_clean_lap(tmp_path):
 
 
 def test_curriculum_step_counts_clean_escapes_and_resets_the_moved_learner():
+    from fuzzyrl.algorithms.online_fcs.learner import FREE
     from fuzzyrl.config import load_config
     from fuzzyrl.trainers import online_fcs as T
 
@@ -69,7 +70,7 @@ def test_curriculum_step_counts_clean_escapes_and_resets_the_moved_learner():
     T.curriculum_step(config, sim, learner, cur)
     assert cur["escapes"].tolist() == [1, 1, 0] and cur["streak"].tolist() == [1, 0, 0]
     assert cur["map"].tolist() == [1, 0, 0] and sim.model.map_id.tolist() == [1, 0, 0]
-    assert learner.phase.tolist() == [T.FREE, T.FREE, T.FREE] and learner.stm_count.tolist() == [0, 0, 5]
+    assert learner.phase.tolist() == [FREE, FREE, FREE] and learner.stm_count.tolist() == [0, 0, 5]
     assert cur["entry"].tolist() == [0, 1, 0] and not bool(cur["done"].any())
     assert torch.equal(sim.state.pose[2], before[2])  # not moved
     # the same escape is not counted twice; a second clean one (a lap of both maps) ends learner 0

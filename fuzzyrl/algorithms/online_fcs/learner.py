@@ -298,6 +298,18 @@ class OnlineFCS:
         self.steps = 0
         self.trials: list[dict] = []  # one record per finished trial (for curves, fig 22)
 
+    def drive_on(self, mask: Tensor) -> None:
+        """The learners in ``mask [P]`` start driving afresh after their robot was moved (its
+        odometry restarted, e.g. into a curriculum's next map): free driving, an empty STM, no
+        backing, trial or relapse pending. Rule bases, LTM and counters are kept (a trial that had
+        just escaped keeps its rule base)."""
+        self.phase = torch.where(mask, FREE, self.phase)
+        self.stm_count = torch.where(mask, 0, self.stm_count)
+        self.back_ptr = torch.where(mask, 0, self.back_ptr)
+        self.trial_kind = torch.where(mask, 0, self.trial_kind)
+        self.relapse = torch.where(mask, False, self.relapse)
+        self.solve_odometry = torch.where(mask, -1e9, self.solve_odometry)  # far from any solve
+
     # ---------------------------------------------------------------------------- rule bases
     def consequents(self) -> Tensor:
         """``[P, R, 2]`` long: every rule's (left, right) set index (goal seeking included)."""
