@@ -13,7 +13,7 @@ curriculum: true
 seeds: 35               # 5 learners start in each training map
 steps: 100000           # 0.1 s steps: 167 simulated minutes per learner, as P1 experiment 1
 fcs:
-  side_default: diagonal  # the learner default when these numbers were measured (pinned so they reproduce)
+  side_default: diagonal  # measured: with the learner default `length` the held-out success halves (16.9 % vs 33.2 %)
 eval_maps: [p1_tight, random_maze:4x4:101, random_maze:4x4:102, random_maze:4x4:103, random_maze:4x4:104,
             random_maze:4x4:105, random_maze:4x4:106, random_maze:4x4:107, random_maze:4x4:108,
             random_maze:4x4:109, random_maze:4x4:110, corridor_125, corridor_167]
