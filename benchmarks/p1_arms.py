@@ -44,7 +44,7 @@ import torch
 from tqdm import tqdm
 
 from fuzzyrl.algorithms.online_fcs import DONE, Observation, OnlineFCS, p1_hflc
-from fuzzyrl.algorithms.online_fcs.learner import PER_LEARNER, WRONG_TURN
+from fuzzyrl.algorithms.online_fcs.learner import PER_LEARNER, WRONG_TURN, side_reach
 from fuzzyrl.config import load_config, read_preset, resolve_paths
 from fuzzyrl.runs import RunDir, atomic_write_text, save_checkpoint
 from fuzzyrl.trainers import online_fcs as T
@@ -98,19 +98,14 @@ def per_learner_values(arm: Arm, robot) -> dict[str, torch.Tensor]:
     sets them (pm, pc, length_factor from the learner's sweep cell; the rest from ``fcs``)."""
     cfg = arm.config
     members = cfg.members()
-    cells = [cfg.grid()[c] for c in (members // cfg.seeds).tolist()]
-    W, length = robot.width, robot.length
-    side = {"diagonal": (W * W + length * length) ** 0.5, "length": length}[cfg.fcs.side_default]
-    out = {}
+    side = side_reach(cfg.fcs.side_default, robot.width, robot.length)
+    out = T.sweep_values(cfg, members)
     for key in PER_LEARNER:
-        if key in ("pm", "pc", "length_factor"):
-            values = [cell[("pm", "pc", "length_factor").index(key)] for cell in cells]
-        else:
+        if key not in out:
             v = getattr(cfg.fcs, key)
             v = side if key in ("side_l1", "side_l2") and v is None else v
             v = WRONG_TURN.index(v) if key == "wrong_turn" else v
-            values = [v] * len(members)
-        out[key] = torch.tensor(values)
+            out[key] = torch.tensor([v] * len(members))
     return out
 
 

@@ -277,17 +277,20 @@ def build_learner(config: Config, robot, P: int, members: torch.Tensor | None = 
     :class:`RobotConfig`); learner ``members[i]`` gets the parameters of its sweep cell
     (``members // seeds``)."""
     members = torch.arange(P) if members is None else members
-    grid = config.grid()
-    cell = members // config.seeds
-    pm = torch.tensor([grid[c][0] for c in cell.tolist()])
-    pc = torch.tensor([grid[c][1] for c in cell.tolist()])
-    lf = torch.tensor([grid[c][2] for c in cell.tolist()])
     hflc = p1_hflc(batch_shape=(P,), initial=config.initial).to(config.device)
     dev = hflc.default.device  # the learner's tensors live where its controller does
     learner = OnlineFCS(hflc, config.fcs, robot_width=robot.width, robot_length=robot.length, seed=config.seed,
-                        members=members.to(dev), per_learner={"pm": pm.to(dev), "pc": pc.to(dev),
-                                                              "length_factor": lf.to(dev)})
+                        members=members.to(dev),
+                        per_learner={k: v.to(dev) for k, v in sweep_values(config, members).items()})
     return hflc, learner
+
+
+def sweep_values(config: Config, members: torch.Tensor) -> dict[str, torch.Tensor]:
+    """``{"pm", "pc", "length_factor": [P]}``: each learner's GA parameters, from its sweep cell
+    ``members // seeds``."""
+    grid = config.grid()
+    cells = [grid[c] for c in (members // config.seeds).tolist()]
+    return {k: torch.tensor([cell[j] for cell in cells]) for j, k in enumerate(("pm", "pc", "length_factor"))}
 
 
 # ---------------------------------------------------------------------------------- train

@@ -166,6 +166,12 @@ PER_LEARNER = ("pc", "pm", "adaptive", "length_factor", "use_ltm", "side_l1", "s
 ``wrong_turn`` as an index into :data:`WRONG_TURN`."""
 
 
+def side_reach(side_default: str, width: float, length: float) -> float:
+    """L1 = L2 [m] where :class:`FCSParams` leaves them ``None``: the robot ``length`` or the
+    ``diagonal`` sqrt(width^2 + length^2) (see :attr:`FCSParams.side_default`)."""
+    return {"diagonal": (width * width + length * length) ** 0.5, "length": length}[side_default]
+
+
 class Observation(NamedTuple):
     """What the learners see after a step (all ``[P, ...]``)."""
 
@@ -230,7 +236,7 @@ class OnlineFCS:
             self.learnable[hflc.rule_offsets[b] : hflc.rule_offsets[b + 1]] = True
         f32 = dict(device=dev, dtype=torch.float32)
         W, length = self.width, self.length
-        side = {"diagonal": (W * W + length * length) ** 0.5, "length": length}[params.side_default]
+        side = side_reach(params.side_default, W, length)
         value = {k: per_learner.get(k, getattr(params, k)) for k in PER_LEARNER}
         value["side_l1"] = side if value["side_l1"] is None else value["side_l1"]
         value["side_l2"] = side if value["side_l2"] is None else value["side_l2"]
