@@ -42,7 +42,7 @@ says why).
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import torch
 from tqdm import tqdm
@@ -513,8 +513,6 @@ def evaluate(run: RunDir, config: Config, map: str | None = None, band: list[flo
     ``band`` scores the drive with another mistake detector than the run's ``band`` (a wider
     training band is also an easier detector, so ensembles trained at different bands compare
     only under one); its result file is ``eval_<map>_band<near>-<far>.json``."""
-    from dataclasses import replace
-
     map_name = map or config.map
     other = band is not None and [float(b) for b in band] != [float(b) for b in config.band]
     if other:
@@ -615,8 +613,6 @@ def export(run: RunDir, config: Config) -> list:
     ``policy/ensembles.pt``: input ``[P, 193]`` ranges (laser 177 then the 16 sonars, metres),
     output ``[P, 2]`` wheel speeds; ``P`` (= ``runs``) is fixed. No ``torch.export`` file: the
     ART search has data-dependent shapes that ``torch.export`` refuses."""
-    from dataclasses import replace
-
     from fuzzyrl.export import to_torchscript
 
     cpu = replace(config, device="cpu")
