@@ -17,6 +17,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from ..fast_mdp import FastStepAndReset
 from .behaviours import P2_BEHAVIOURS, BehaviourConfig, behaviour_ids
 from .config import SoccerConfig
 from .plays import Start
@@ -53,7 +54,7 @@ def _fields(num_envs: int | None, num_fields: int | None, robots_per_field: int)
     return int(num_envs) // robots_per_field
 
 
-class SoccerEnv(EnvBase):
+class SoccerEnv(FastStepAndReset, EnvBase):
     """Batched legged-robot soccer (RoboCup legged league, Aibo-like quadrupeds) as a TorchRL env.
 
     **Description.** ``num_envs`` robots step together (batch size N), on ``num_envs /

@@ -81,6 +81,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from ..fast_mdp import FastStepAndReset
 from .maps import Map
 from .robot import RobotConfig, SensorLayout
 from .sim import ENV_JITTER, ENV_START, WheeledSim, stagger
@@ -116,7 +117,7 @@ def _spec(row: ObservationKey, n: int, device) -> Bounded | Unbounded | Categori
     return Bounded(low=low, high=high, shape=shape, dtype=row.dtype, device=device)
 
 
-class WheeledEnv(EnvBase):
+class WheeledEnv(FastStepAndReset, EnvBase):
     """TorchRL environment over the Warp wheeled-robot simulator (see the module docstring)."""
 
     def __init__(
