@@ -18,7 +18,10 @@ Peers, in one run:
     in a Python loop, as a user would otherwise write it; run on at most ``--numpy-max`` robots
     (its robot-steps/s does not depend on N).
 (d) ``torchrl``: ``WheeledEnv.rollout`` (random actions from the action spec), TorchRL's own
-    loop, through the same kernel.
+    loop, through the same kernel and the env's fused ``step_and_maybe_reset``
+    (``envs/fast_mdp.py``); ``torchrl_generic`` the same rollout through TorchRL's generic
+    ``step_and_maybe_reset`` (the path before it); ``torchrl_graph`` with ``cuda_graph=True``
+    (CUDA only: each env step replayed from one CUDA graph).
 
 On CUDA, ``--cuda-kernels plain,baked_rcp/128x4,...`` times several builds of the step kernel in
 one run from the same state (``warp[BUILD]`` columns; ``plain`` is the CPU build, the baseline; see
@@ -177,39 +180,43 @@ def _measure(n, args, peers, layout, noise, device, sync, steps_for):
         row["numpy"] = m * kn / t
         row["numpy_cpu_s"] = m * kn / c
         row["numpy_N"] = m
-    if "torchrl" in peers:
+    for peer in ("torchrl", "torchrl_generic", "torchrl_graph"):
+        if peer not in peers or (peer == "torchrl_graph" and device.type != "cuda"):
+            continue
         try:
             from fuzzyrl.envs import WheeledEnv
         except ModuleNotFoundError as err:  # e.g. a GPU box with torch + warp only
             row["torchrl_error"] = str(err)
-        else:
-            env = WheeledEnv(
-                args.map,
-                num_envs=n,
-                preset=args.preset,
-                layout=layout,
-                noise=noise,
-                cull=not args.no_cull,
-                device=device,
-                max_steps=10**9,
-                start="cycle",  # the raw-step rows' starts, so the two compare (env default: random + jitter)
-                jitter=(0.0, 0.0),
-            )
-            kr = steps_for(
-                n, _best(lambda: env.rollout(3, break_when_any_done=False), 1, sync)[0] / 3
-            )
-            t, c = _best(
-                lambda: env.rollout(kr, break_when_any_done=False), max(1, args.repeats // 2), sync
-            )
-            row["torchrl"] = n * kr / t
-            if device.type == "cpu":
-                row["torchrl_cpu_s"] = n * kr / c
+            break
+        env = WheeledEnv(
+            args.map,
+            num_envs=n,
+            preset=args.preset,
+            layout=layout,
+            noise=noise,
+            cull=not args.no_cull,
+            device=device,
+            max_steps=10**9,
+            start="cycle",  # the raw-step rows' starts, so the two compare (env default: random + jitter)
+            jitter=(0.0, 0.0),
+            cuda_graph=peer == "torchrl_graph",
+        )
+        if peer == "torchrl_generic":  # TorchRL's own step + step_mdp + maybe_reset (before fast_mdp)
+            from torchrl.envs import EnvBase
+
+            env.step_and_maybe_reset = lambda td, env=env: EnvBase.step_and_maybe_reset(env, td)
+        kr = steps_for(n, _best(lambda: env.rollout(3, break_when_any_done=False), 1, sync)[0] / 3)
+        t, c = _best(lambda: env.rollout(kr, break_when_any_done=False), max(1, args.repeats // 2), sync)
+        row[peer] = n * kr / t
+        if device.type == "cpu":
+            row[f"{peer}_cpu_s"] = n * kr / c
     if "warp" in row:
         for p in ("torch", "numpy"):
             if p in row:
                 row[f"warp/{p}"] = row["warp"] / row[p]
-        if "torchrl" in row:
-            row["torchrl/warp"] = row["torchrl"] / row["warp"]
+        for peer in ("torchrl", "torchrl_generic", "torchrl_graph"):
+            if peer in row:
+                row[f"{peer}/warp"] = row[peer] / row["warp"]
     return row, W, R
 
 
@@ -237,7 +244,9 @@ def main(argv=None) -> dict:
     ap.add_argument(
         "--peers",
         default="warp,torch,numpy,torchrl",
-        help="which of warp,torch,numpy,torchrl to run",
+        help="which of warp,torch,numpy,torchrl,torchrl_generic,torchrl_graph to run "
+        "(torchrl_generic: TorchRL's own step_and_maybe_reset, the path before envs/fast_mdp.py; "
+        "torchrl_graph: cuda_graph=True, CUDA only)",
     )
     ap.add_argument(
         "--budget", type=float, default=0.3, help="target seconds per timed run (default 0.3)"
@@ -324,14 +333,14 @@ def main(argv=None) -> dict:
 
 def _fmt(row: dict) -> str:
     parts = [f"N={row['N']:>8}"]
-    for k in ("warp", "torch", "numpy", "torchrl"):
+    for k in ("warp", "torch", "numpy", "torchrl", "torchrl_generic", "torchrl_graph"):
         if k in row:
             cpu = f" ({row[k + '_cpu_s']:.3g}/cpu-s)" if k + "_cpu_s" in row else ""
             parts.append(f"{k} {row[k]:.3g}{cpu}")
     for k in row:
         if k.startswith("warp["):
             parts.append(f"{k} {row[k]:.3g}")
-    for k in ("warp/torch", "warp/numpy", "torchrl/warp"):
+    for k in ("warp/torch", "warp/numpy", "torchrl/warp", "torchrl_generic/warp", "torchrl_graph/warp"):
         if k in row:
             parts.append(f"{k} {row[k]:.3g}")
     if "torchrl_error" in row:

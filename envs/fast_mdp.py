@@ -89,50 +89,102 @@ class FastStepAndReset:
         if not self._fast_mdp_ok(tensordict):
             return super().step_and_maybe_reset(tensordict)
         drop, take = self._fast_mdp_plan()
-        nxt = self._step(tensordict)
+        if self._use_graph():
+            step = self._graph_step(tensordict)
+        else:
+            step = self._fused_step(tensordict, take, self._reset_every_step())
+        nxt_vals, root_vals, fresh_only, mask, zero_extra = step
+        nxt = TensorDict._new_unsafe(nxt_vals, batch_size=self.batch_size, device=self.device)
         tensordict._set_str("next", nxt, validated=True, inplace=False, non_blocking=False)
         root = tensordict.empty()
-        for key, value in tensordict.items():
-            if key not in drop:
-                root._set_str(
-                    key,
-                    value.copy() if is_tensor_collection(value) else value,
-                    validated=True,
-                    inplace=False,
-                    non_blocking=False,
-                )
-        for key in take:
-            root._set_str(key, nxt._get_str(key, None), validated=True, inplace=False, non_blocking=False)
-        done = nxt._get_str("done", None)
-        if self._reset_every_step() or bool(done.any()):
-            reset = TensorDict._new_unsafe(
-                {"_reset": done.clone()}, batch_size=self.batch_size, device=self.device
-            )
-            _merge_reset(root, self._reset(reset), done.reshape(*self.batch_size, -1).any(-1))
+        for key, value in tensordict.items():  # the policy's entries, a collector's ...
+            if key in drop or key in root_vals:
+                continue
+            if mask is not None:  # TorchRL's where(..., pad=0) for entries _reset does not give
+                new = fresh_only.get(key)
+                if new is not None:
+                    value = torch.where(_cond(mask, value), new, value)
+                elif is_tensor_collection(value):
+                    value = value.apply(lambda x: x.masked_fill(_cond(zero_extra, x), 0))
+                else:
+                    value = value.masked_fill(_cond(zero_extra, value), 0)
+            elif is_tensor_collection(value):
+                value = value.copy()
+            root._set_str(key, value, validated=True, inplace=False, non_blocking=False)
+        for key, value in root_vals.items():
+            root._set_str(key, value, validated=True, inplace=False, non_blocking=False)
+        for key, new in fresh_only.items():
+            if key not in root.keys():
+                root._set_str(key, new.masked_fill(~_cond(mask, new), 0), validated=True, inplace=False, non_blocking=False)
         return tensordict, root
 
-
-def _merge_reset(root: TensorDictBase, fresh: TensorDictBase, mask: torch.Tensor) -> None:
-    """Where ``mask [N]``, ``root``'s entries := ``fresh``'s, in place, as TorchRL's
-    ``_update_during_reset`` does, without a host sync: entries only in ``root`` become 0 for
-    the masked robots (``where(..., pad=0)``), except when every robot is masked (TorchRL then
-    updates, keeping them); entries only in ``fresh`` are added (0 for the others)."""
-
-    def cond(m, x):
-        return m.reshape(*m.shape, *([1] * (x.ndim - m.ndim)))
-
-    zero_extra = mask & ~mask.all()
-    for key, value in list(root.items()):
-        new = fresh._get_str(key, None)
-        if new is None:
-            out = (
-                value.apply(lambda x: x.masked_fill(cond(zero_extra, x), 0))
-                if is_tensor_collection(value)
-                else value.masked_fill(cond(zero_extra, value), 0)
+    def _fused_step(self, tensordict: TensorDictBase, take: tuple[str, ...], every_step: bool):
+        """The device work of one step: ``(next entries, next-root entries from "next" with
+        the reset robots' values, entries only ``_reset`` gives, reset mask [N] or None,
+        mask & ~mask.all() or None)``. With ``every_step`` it never reads a value on the host
+        (so a CUDA graph can hold it)."""
+        nxt = dict(self._step(tensordict).items())
+        root_vals = {key: nxt[key] for key in take if key in nxt}
+        done = nxt["done"]
+        if not (every_step or bool(done.any())):
+            return nxt, root_vals, {}, None, None
+        reset = TensorDict._new_unsafe({"_reset": done.clone()}, batch_size=self.batch_size, device=self.device)
+        fresh = dict(self._reset(reset).items())
+        mask = done.reshape(*self.batch_size, -1).any(-1)
+        zero_extra = mask & ~mask.all()  # TorchRL updates instead of padding when all reset
+        for key, value in root_vals.items():
+            new = fresh.pop(key, None)
+            root_vals[key] = (
+                value.masked_fill(_cond(zero_extra, value), 0)
+                if new is None
+                else torch.where(_cond(mask, value), new, value)
             )
-        else:
-            out = torch.where(cond(mask, value), new, value)
-        root._set_str(key, out, validated=True, inplace=False, non_blocking=False)
-    for key, new in fresh.items():
-        if key not in root.keys():
-            root._set_str(key, new.masked_fill(~cond(mask, new), 0), validated=True, inplace=False, non_blocking=False)
+        return nxt, root_vals, fresh, mask, zero_extra
+
+    def _use_graph(self) -> bool:
+        return self.device.type == "cuda" and getattr(self, "cuda_graph", False)
+
+    def _graph_step(self, tensordict: TensorDictBase):
+        """:meth:`_fused_step` replayed from a CUDA graph (``env.cuda_graph = True``): one graph
+        launch for the step, the task, the masked reset and the observations, then one copy per
+        entry out of the graph's buffers. The first call runs eagerly (it compiles and loads
+        the kernels), the second captures. Python numbers the step reads (``max_steps``, a
+        task's band) are fixed in the graph: call :meth:`release_graph` after changing them."""
+        take = self._fast_mdp_plan()[1]
+        captured = self.__dict__.get("_step_graph")
+        if captured is None:
+            if not self.__dict__.pop("_step_graph_warm", False):
+                self.__dict__["_step_graph_warm"] = True
+                return self._fused_step(tensordict, take, True)
+            static = TensorDict._new_unsafe(
+                {"action": tensordict._get_str("action", None).clone()},
+                batch_size=self.batch_size,
+                device=self.device,
+            )
+            replay, outs = self._capture(lambda: self._fused_step(static, take, True))
+            captured = self.__dict__["_step_graph"] = (replay, static, outs)
+        replay, static, (nxt, root_vals, fresh, mask, zero_extra) = captured
+        static._get_str("action", None).copy_(tensordict._get_str("action", None))
+        replay()
+        copy = lambda d: {k: v.clone() for k, v in d.items()}  # noqa: E731
+        return copy(nxt), copy(root_vals), copy(fresh), mask.clone(), zero_extra.clone()
+
+    def _capture(self, fn):
+        """``(replay, outputs)``: ``fn()``'s device work captured into a CUDA graph (nothing
+        runs until ``replay()``); the outputs are the graph's buffers."""
+        graph = torch.cuda.CUDAGraph()
+        with torch.cuda.graph(graph):
+            outs = fn()
+        return graph.replay, outs
+
+    def release_graph(self) -> None:
+        """Drop the captured step graph; the next steps capture a new one."""
+        self.__dict__.pop("_step_graph", None)
+        self.__dict__.pop("_step_graph_warm", None)
+
+
+def _cond(m: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """``m [N]`` shaped to broadcast over ``x [N, ...]``."""
+    return m.reshape(*m.shape, *([1] * (x.ndim - m.ndim)))
+
+

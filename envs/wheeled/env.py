@@ -59,7 +59,15 @@ Starting state
 Arguments
     ``map`` (name, path, :class:`Map`, or a list for several maps), ``num_envs`` (N),
     ``preset``, ``task``, ``robot``, ``layout``, ``dt``, ``max_steps``, ``seed``, ``noise``,
-    ``start``, ``jitter``, ``stagger``, ``flat_observation``, ``map_id``, ``device``.
+    ``start``, ``jitter``, ``stagger``, ``flat_observation``, ``map_id``, ``device``,
+    ``cuda_graph`` (on CUDA, replay each step -- simulator, task, masked reset, observations --
+    from one captured CUDA graph: :class:`~fuzzyrl.envs.fast_mdp.FastStepAndReset`; off by
+    default until measured on a card).
+
+Speed
+    ``env.rollout`` and TorchRL collectors step through a fused ``step_and_maybe_reset``
+    (:mod:`~fuzzyrl.envs.fast_mdp`) that gives TorchRL's entries without its generic per-step
+    bookkeeping.
 
 Version history
     v0: first version. 2026-12-22: default starts ``"random"`` with jitter (0.05, 0.3) (were
@@ -140,8 +148,10 @@ class WheeledEnv(FastStepAndReset, EnvBase):
         map_id=None,
         cull: bool = True,
         device: str | torch.device = "cpu",
+        cuda_graph: bool = False,
     ):
         super().__init__(device=torch.device(device), batch_size=torch.Size([num_envs]))
+        self.cuda_graph = bool(cuda_graph)
         if max_steps < 1:
             raise ValueError(f"max_steps: expected >= 1, got {max_steps}")
         self.sim = WheeledSim(

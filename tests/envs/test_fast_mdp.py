@@ -132,3 +132,75 @@ def test_general_cases_take_torchrl_path(monkeypatch):
     assert len(calls) == 3
     monkeypatch.undo()
     assert isinstance(env.step_and_maybe_reset(td)[1], TensorDict)
+
+
+def _tensors(outs):
+    for part in outs:
+        yield from part.values() if isinstance(part, dict) else [part]
+
+
+@pytest.mark.parametrize("policy", [None, "extra"])
+def test_graph_step_buffers_on_cpu(policy):
+    """The CUDA-graph path's plumbing (the first step eager, then the static action buffer and
+    copies out of the graph's outputs), with a stand-in capture that re-runs the step at each
+    replay and leaves the state as it found it while capturing, as a CUDA capture does."""
+
+    def make():
+        env = _wheeled()
+        env.cuda_graph = True
+        env._use_graph = lambda: True
+
+        def capture(fn):
+            snap = env.sim.snapshot()
+            outs = fn()
+            env.sim.restore(snap)
+
+            def replay():
+                for buf, new in zip(_tensors(outs), _tensors(fn())):
+                    buf.copy_(new)
+
+            return replay, outs
+
+        env._capture = capture
+        return env
+
+    pol = TensorDictModule(_TwoOut(), ["sonar"], ["action", "loc"]) if policy else None
+    fast = []
+    for _ in range(2):
+        env = make()
+        torch.manual_seed(0)
+        fast.append(env.rollout(45, pol, break_when_any_done=False))
+        assert "_step_graph" in env.__dict__
+    env = _generic(_wheeled())
+    torch.manual_seed(0)
+    generic = env.rollout(45, pol, break_when_any_done=False)
+    assert int(generic["next", "done"].sum()) >= 24
+    _assert_same(fast[0], generic)
+    _assert_same(fast[1], generic)
+
+
+def test_cuda_graph_is_opt_in():
+    assert WheeledEnv("p1_complex", num_envs=2).cuda_graph is False
+    assert not WheeledEnv("p1_complex", num_envs=2, cuda_graph=True)._use_graph()  # CPU
+
+
+@pytest.mark.gpu
+@pytest.mark.parametrize("preset,m", [("p1", "p1_complex"), ("p4", "p4_room")])
+def test_cuda_graph_rollout_equals_launches(preset, m):
+    """On CUDA: the graph-replayed rollout equals the launched one and TorchRL's own path,
+    entry for entry (same device, same kernels)."""
+    if not torch.cuda.is_available():
+        pytest.skip("no CUDA device")
+    pol = TensorDictModule(_TwoOut(), ["sonar"], ["action", "loc"]) if preset == "p1" else None
+    outs = []
+    for mode in ("graph", "launch", "generic"):
+        env = WheeledEnv(m, num_envs=512, preset=preset, max_steps=23, device="cuda", cuda_graph=mode == "graph")
+        if mode == "generic":
+            _generic(env)
+        torch.manual_seed(0)
+        outs.append(env.rollout(60, pol, break_when_any_done=False))
+        if mode == "graph":
+            assert "_step_graph" in env.__dict__
+    assert int(outs[2]["next", "done"].sum()) >= 512
+    _assert_same(outs[0], outs[1])
+    _assert_same(outs[1], outs[2])
