@@ -33,13 +33,13 @@ The Warp backend has builds (``build=``, :data:`BUILDS`):
   controller's parameters compiles a new kernel (about a second on CUDA; cached on disk);
 * ``"baked_fast"`` -- baked with CUDA fast math (approximate division and exp).
 
-``build="auto"`` (the default) is ``"generic"`` for now, on CUDA too: the specialised builds have
-been checked on the CPU only (bit for bit equal to the generic kernel on 72 random controllers),
-never on a GPU, and a baked single controller recompiles on every ``refresh()`` that changes its
-parameters. Pass ``build="static"`` or ``"baked"`` to use them; ``auto`` should become
-``"baked"`` on CUDA (``"static"`` for controllers that are refreshed) once
-``tests/fuzzy/test_kernel_builds.py -m gpu`` and ``benchmarks/fuzzy_kernel_gpu.py`` have run on a
-card.
+``build="auto"`` (the default) is ``"baked"`` on CUDA until the first ``refresh()``, then
+``"static"`` (compiled once, never again for new parameters), and ``"generic"`` on the CPU
+(where the native backend is the default anyway). Measured on an H100 (2026-12-22,
+``benchmarks/fuzzy_kernel_gpu.py``, batch 1e7, kernel time): height / singleton COA / exact
+centroid 1.24e11 / 1.04e11 / 6.2e10 samples/s baked, 2.4e10 / 1.8e10 / 7.5e9 static, 1.35e9 /
+1.21e9 / 1.29e9 generic; baked and static equal generic to 0 / 0 / 1.8e-7
+(``tests/fuzzy/test_kernel_builds.py -m gpu``).
 
 Warp is imported when this module is imported, never by ``import fuzzyrl``.
 """
@@ -57,7 +57,13 @@ from . import kernel_codegen, native
 from . import membership as mf
 from .controller import FuzzyController
 
-__all__ = ["ControllerKernel", "BACKENDS", "BUILDS"]
+__all__ = ["ControllerKernel", "BACKENDS", "BUILDS", "auto_build"]
+
+def auto_build(device: torch.device | str, backend: str = "warp") -> str:
+    """The Warp build ``build="auto"`` starts with: ``"baked"`` on CUDA (a ``refresh()`` then
+    moves it to ``"static"``), ``"generic"`` on the CPU or for the native backend."""
+    return "baked" if backend == "warp" and torch.device(device).type == "cuda" else "generic"
+
 
 _MODES = {"weighted_average": 0, "singleton_coa": 1, "centroid": 2}
 BACKENDS = ("auto", "warp", "native")
@@ -237,7 +243,8 @@ class ControllerKernel:
             for control steps) or ``"auto"`` (native on the CPU when it compiled and loaded,
             else Warp). :attr:`backend` says which one runs.
         build: the Warp backend's build, one of :data:`BUILDS` (see the module docstring):
-            ``"auto"`` (generic until the specialised builds are checked on a GPU), ``"generic"``, ``"static"``,
+            ``"auto"`` (:func:`auto_build`: baked on CUDA until the first ``refresh()``, then static;
+            generic on the CPU), ``"generic"``, ``"static"``,
             ``"baked"`` or ``"baked_fast"``. :attr:`build` says which one runs.
 
     ``__call__(x: [*P, *B, I]) -> [*P, *B, O]`` (no gradients; float32, or float64 for a float64
@@ -275,8 +282,9 @@ class ControllerKernel:
         self.backend = backend
         if build != "auto" and build != "generic" and backend != "warp":
             raise ValueError(f"build: {build!r} is a Warp build; the {backend!r} backend has none (use 'auto')")
+        self._auto = build == "auto"
         if build == "auto":
-            build = "generic"  # see the module docstring: baked on CUDA once checked on a card
+            build = auto_build(self.device, backend)
         self.build = build
         self._native_lib = native.library() if backend == "native" else None  # raises with the reason
         if backend == "warp":
@@ -297,6 +305,8 @@ class ControllerKernel:
 
         A ``baked`` single controller whose parameters changed gets a new kernel (compiled
         once per distinct controller and process; Warp caches it on disk)."""
+        if self._auto and self.build == "baked" and hasattr(self, "_source"):
+            self.build = "static"  # refreshed: new parameters would recompile a baked kernel
         c = self.controller
         dev, dt = self.device, self._dtype
         P = c.batch_shape

@@ -16,7 +16,7 @@ from test_native_kernel import random_controller, random_inputs
 
 pytest.importorskip("warp")
 from fuzzyrl.fuzzy import kernel_codegen  # noqa: E402
-from fuzzyrl.fuzzy.kernel import BUILDS, ControllerKernel  # noqa: E402
+from fuzzyrl.fuzzy.kernel import BUILDS, ControllerKernel, auto_build  # noqa: E402
 
 REFERENCE = ["ts0_prod", "ts0_min", "singleton_coa", "mamdani_centroid"]
 # (seed, defuzz, tnorm, population): seed 4 has a gaussian, seed 3 a vertical edge, 5 two outputs
@@ -123,6 +123,8 @@ def test_build_errors():
     with pytest.raises(ValueError, match="is a Warp build"):
         ControllerKernel(flc, backend="native", build="baked")
     assert ControllerKernel(flc, backend="warp").build == "generic"  # auto on the CPU
+    assert auto_build("cpu") == "generic" and auto_build("cuda:0") == "baked"
+    assert auto_build("cuda", backend="native") == "generic"
     assert set(BUILDS) >= {"auto", "generic", "static", "baked"}
     with pytest.raises(ValueError, match="lines"):
         kernel_codegen.baked_kernel("\n" * (kernel_codegen.MAX_STATEMENTS + 2))
@@ -146,7 +148,12 @@ def test_cuda_builds_agree_with_cpu(build):
     for variant in REFERENCE:
         flc = reference_controller(variant)
         _agree(flc, torch.cat([reference_points(torch.float32)[1], _x(flc, 5000)]), build, "cuda", atol)
-        assert ControllerKernel(flc.to("cuda"), device="cuda").build == "generic"  # auto, until checked on a card
+        auto = ControllerKernel(flc.to("cuda"), device="cuda")
+        assert auto.build == "baked"
+        auto.refresh()  # refreshed: static from now on, the same outputs
+        assert auto.build == "static"
+        x = _x(flc, 1000).to("cuda")
+        assert torch.allclose(auto(x), ControllerKernel(flc, device="cuda", build="generic")(x), atol=atol)
         flc.cpu()
     for case in RANDOM:
         seed, defuzz, tnorm, pop = case
