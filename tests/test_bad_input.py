@@ -247,3 +247,16 @@ def test_memory_budget_from_the_environment(monkeypatch):
         monkeypatch.setenv("FUZZYRL_MEMORY_BUDGET_GIB", bad)
         with pytest.raises(ConfigError, match=f"FUZZYRL_MEMORY_BUDGET_GIB: '{bad}' is not a positive number of GiB"):
             memory_budget()
+
+
+def test_module_memory_checks_follow_the_budget(monkeypatch):
+    """FuzzyART's and the sparse GP's allocation checks read the same budget as the configs."""
+    from fuzzyrl.art import FuzzyART
+    from fuzzyrl.gp import SparseOnlineGP
+
+    monkeypatch.setenv("FUZZYRL_MEMORY_BUDGET_GIB", "0.001")  # 1 MiB
+    FuzzyART(4, capacity=100, rho=0.7)  # 3.2 kB
+    with pytest.raises(ValueError, match=r"need 0.00596 GiB of prototypes, more than the 0.001 GiB allowed"):
+        FuzzyART(4, capacity=100, rho=0.7, batch_shape=(2000,))
+    with pytest.raises(ValueError, match=r"more than the 0.001 GiB allowed \(FUZZYRL_MEMORY_BUDGET_GIB"):
+        SparseOnlineGP(3, 2, capacity=400)

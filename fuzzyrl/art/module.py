@@ -26,6 +26,8 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor, nn
 
+from fuzzyrl.config import memory_budget
+
 from .functional import (
     BACKENDS,
     ON_FULL,
@@ -41,7 +43,7 @@ from .functional import (
 __all__ = ["FuzzyART", "MEMORY_BUDGET"]
 
 MEMORY_BUDGET = 16 * 2**30
-"""most bytes of prototypes one :class:`FuzzyART` may allocate (16 GiB, the trainers' budget)"""
+"""most bytes of prototypes one :class:`FuzzyART` may allocate (16 GiB, the trainers' budget), unless ``FUZZYRL_MEMORY_BUDGET_GIB`` sets another (:func:`fuzzyrl.config.memory_budget`)"""
 
 
 class FuzzyART(nn.Module):
@@ -96,10 +98,11 @@ class FuzzyART(nn.Module):
             raise ValueError(f"dtype must be floating point, got {dtype}")
         size = max(1, torch.Size(batch_shape).numel()) * 2 * int(num_inputs) * int(capacity)
         nbytes = size * torch.empty((), dtype=dtype).element_size()
-        if nbytes > MEMORY_BUDGET:
+        budget = memory_budget()
+        if nbytes > budget:
             raise ValueError(
                 f"capacity: {capacity} categories x {2 * int(num_inputs)} weights x {max(1, torch.Size(batch_shape).numel())} "
-                f"networks need {nbytes / 2**30:.4g} GiB of prototypes, more than the {MEMORY_BUDGET / 2**30:g} GiB allowed"
+                f"networks need {nbytes / 2**30:.4g} GiB of prototypes, more than the {budget / 2**30:g} GiB allowed (FUZZYRL_MEMORY_BUDGET_GIB sets another budget)"
             )
         self.num_inputs = int(num_inputs)
         self.capacity = int(capacity)

@@ -48,6 +48,8 @@ import math
 import torch
 from torch import Tensor
 
+from fuzzyrl.config import memory_budget
+
 from .functional import (
     SOGPInsertInfo,
     SOGPState,
@@ -66,7 +68,7 @@ __all__ = ["SparseOnlineGP"]
 
 
 MEMORY_BUDGET = 16 * 2**30
-"""most bytes one :class:`SparseOnlineGP` may allocate for its ``[*P, S, S]`` state (16 GiB)"""
+"""most bytes one :class:`SparseOnlineGP` may allocate for its ``[*P, S, S]`` state (16 GiB), unless ``FUZZYRL_MEMORY_BUDGET_GIB`` sets another (:func:`fuzzyrl.config.memory_budget`)"""
 
 
 class SparseOnlineGP(GPHyperparameters):
@@ -106,10 +108,11 @@ class SparseOnlineGP(GPHyperparameters):
             raise ValueError(f"dtype must be torch.float32 or torch.float64, got {dtype}")
         models = max(1, torch.Size(batch_shape).numel())
         nbytes = models * (2 * capacity**2 + capacity * (int(input_dim) + output_dim)) * (4 if dtype == torch.float32 else 8)
-        if nbytes > MEMORY_BUDGET:
+        budget = memory_budget()
+        if nbytes > budget:
             raise ValueError(
                 f"capacity: {capacity} basis points x {models} models need {nbytes / 2**30:.4g} GiB "
-                f"(two [S, S] matrices each), more than the {MEMORY_BUDGET / 2**30:g} GiB allowed"
+                f"(two [S, S] matrices each), more than the {budget / 2**30:g} GiB allowed (FUZZYRL_MEMORY_BUDGET_GIB sets another budget)"
             )
         if backend not in ("auto", "torch", "native"):
             raise ValueError(f"backend must be 'auto', 'torch' or 'native', got {backend!r}")
