@@ -146,10 +146,9 @@ class FastStepAndReset:
 
     def _graph_step(self, tensordict: TensorDictBase):
         """:meth:`_fused_step` replayed from a CUDA graph (``env.cuda_graph = True``): one graph
-        launch for the step, the task, the masked reset and the observations. The first call
-        runs eagerly (it compiles and loads the kernels), the second captures. The graph writes its results into one buffer per
-        dtype; each step's entries are views into one copy of each (one copy per dtype, not per
-        entry), so they are not contiguous. Python numbers the step reads (``max_steps``, a
+        launch for the step, the task, the masked reset and the observations, then one copy per
+        entry out of the graph's buffers. The first call runs eagerly (it compiles and loads
+        the kernels), the second captures. Python numbers the step reads (``max_steps``, a
         task's band) are fixed in the graph: call :meth:`release_graph` after changing them."""
         take = self._fast_mdp_plan()[1]
         captured = self.__dict__.get("_step_graph")
@@ -162,13 +161,13 @@ class FastStepAndReset:
                 batch_size=self.batch_size,
                 device=self.device,
             )
-            layout: list = []
-            replay, buffers = self._capture(lambda: _pack(self._fused_step(static, take, True), layout))
-            captured = self.__dict__["_step_graph"] = (replay, static, buffers, layout)
-        replay, static, buffers, layout = captured
+            replay, outs = self._capture(lambda: self._fused_step(static, take, True))
+            captured = self.__dict__["_step_graph"] = (replay, static, outs)
+        replay, static, (nxt, root_vals, fresh, mask, zero_extra) = captured
         static._get_str("action", None).copy_(tensordict._get_str("action", None))
         replay()
-        return _unpack({dtype: buf.clone() for dtype, buf in buffers.items()}, layout)
+        copy = lambda d: {k: v.clone() for k, v in d.items()}  # noqa: E731
+        return copy(nxt), copy(root_vals), copy(fresh), mask.clone(), zero_extra.clone()
 
     def _capture(self, fn):
         """``(replay, outputs)``: ``fn()``'s device work captured into a CUDA graph (nothing
@@ -182,36 +181,6 @@ class FastStepAndReset:
         """Drop the captured step graph; the next steps capture a new one."""
         self.__dict__.pop("_step_graph", None)
         self.__dict__.pop("_step_graph_warm", None)
-
-
-def _pack(step, layout: list) -> dict:
-    """The tensors of a :meth:`FastStepAndReset._fused_step` result as one ``[N, D]`` buffer
-    per dtype (so that a replay is followed by one copy per dtype, not one per entry);
-    ``layout`` gets ``(part, key, dtype, start, stop, shape)`` per tensor."""
-    groups: dict = {}
-    places = []
-    for part, entries in enumerate(step):
-        items = entries.items() if isinstance(entries, dict) else [(None, entries)]
-        for key, value in items:
-            flat = value.reshape(value.shape[0], -1)
-            cols = groups.setdefault(value.dtype, [])
-            start = sum(c.shape[1] for c in cols)
-            places.append((part, key, value.dtype, start, start + flat.shape[1], tuple(value.shape)))
-            cols.append(flat)
-    layout[:] = places
-    return {dtype: torch.cat(cols, 1) for dtype, cols in groups.items()}
-
-
-def _unpack(buffers: dict, layout: list):
-    """The inverse of :func:`_pack` over copies of the buffers: views into them."""
-    parts: list = [{}, {}, {}, None, None]
-    for part, key, dtype, start, stop, shape in layout:
-        value = buffers[dtype][:, start:stop].reshape(shape)
-        if key is None:
-            parts[part] = value
-        else:
-            parts[part][key] = value
-    return tuple(parts)
 
 
 def _cond(m: torch.Tensor, x: torch.Tensor) -> torch.Tensor:

@@ -134,6 +134,11 @@ def test_general_cases_take_torchrl_path(monkeypatch):
     assert isinstance(env.step_and_maybe_reset(td)[1], TensorDict)
 
 
+def _tensors(outs):
+    for part in outs:
+        yield from part.values() if isinstance(part, dict) else [part]
+
+
 @pytest.mark.parametrize("policy", [None, "extra"])
 def test_graph_step_buffers_on_cpu(policy):
     """The CUDA-graph path's plumbing (the first step eager, then the static action buffer and
@@ -151,8 +156,8 @@ def test_graph_step_buffers_on_cpu(policy):
             env.sim.restore(snap)
 
             def replay():
-                for dtype, new in fn().items():  # one buffer per dtype
-                    outs[dtype].copy_(new)
+                for buf, new in zip(_tensors(outs), _tensors(fn())):
+                    buf.copy_(new)
 
             return replay, outs
 
