@@ -42,6 +42,7 @@ says why).
 from __future__ import annotations
 
 import json
+import time
 from dataclasses import asdict, dataclass, field, replace
 
 import torch
@@ -314,6 +315,7 @@ def train(config: Config, run: RunDir) -> dict:
     track = sim.model.robot.wheel_track
     bar = tqdm(range(start, steps), desc="P4 learning", unit="step", initial=start, total=steps, mininterval=2.0)
     t = start - 1
+    clock = time.perf_counter()
     for t in bar:
         alive = drv.learned_step < 0
         deciding = alive & ~drv.backing
@@ -346,9 +348,13 @@ def train(config: Config, run: RunDir) -> dict:
         if all_done:
             break
     bar.close()
+    wall = time.perf_counter() - clock
     metrics.close()
     _checkpoint(run, learner, drv, sim, t + 1, traj, traj_mistake, curves)
     summary = summarize(config, learner, drv, t + 1, T)
+    # throughput of this process's learning loop (not of a resumed run's earlier part)
+    summary["learning_wall_s"] = wall
+    summary["learner_steps_per_s"] = (t + 1 - start) * R * learner.active.shape[1] / max(wall, 1e-9)
     atomic_write_text(run.path / "results.json", json.dumps(summary, indent=1))
     atomic_write_text(run.path / "results.md", results_table(config, summary))
     if config.plots:
@@ -417,6 +423,9 @@ def results_table(config: Config, summary: dict) -> str:
              f"{f'{mean} ± {sd} (n=30)' if mean and config.ensemble.gate else '-'} |",
              f"| learning time, unlearned runs counted at the budget | {_fmt(summary['learning_minutes_censored'])} | - |",
              f"| mistakes before learning | {_fmt(summary['mistakes_to_learn'])} | - |", ""]
+    if "learning_wall_s" in summary:
+        lines += [f"Learning loop: {summary['learning_wall_s']:.1f} s of wall time, "
+                  f"{summary['learner_steps_per_s']:.3g} learner-steps/s ({config.device}).", ""]
     for m, ev in summary.get("evaluation", {}).items():
         lines += [f"Frozen ensembles on {m} ({ev['minutes']:g} min each): {ev['clean_runs']} of {ev['runs']} runs "
                   f"without a mistake ({ev['clean_learned_runs']} of the {ev['learned_runs']} that had learned); "
@@ -443,7 +452,7 @@ def plot_learning(run: RunDir, config: Config, sim, drv: Driver, traj, traj_mist
     if curves["mistakes"]:
         rows = run.metrics().read()
         x = [float(r["sim_minutes"]) for r in rows][-len(curves["mistakes"]):]
-        cm = torch.stack(curves["mistakes"]).float()  # [rows, R]
+        cm = torch.stack(curves["mistakes"]).float().cpu()  # [rows, R]
         fig, ax = plt.subplots(figsize=(6.4, 4.0))
         ax.plot(x, cm.numpy(), color="tab:gray", lw=0.6, alpha=0.6)
         ax.plot(x, cm.mean(1).numpy(), color="tab:red", lw=2, label="mean")

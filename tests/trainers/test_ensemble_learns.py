@@ -41,6 +41,10 @@ def test_learns_by_p4_criterion(tmp_path):
     for name in ("learning_time_hist", "cumulative_mistakes", "trajectory_last_laps", "categories"):
         assert (run.path / "plots" / f"{name}.png").is_file(), name
     assert (run.path / "results.md").read_text().count("learning time [simulated min]") == 1
+    steps = summary["steps"] * 8 * 100  # learner-steps: steps x runs x learners per run
+    assert summary["learning_wall_s"] > 0
+    assert summary["learner_steps_per_s"] * summary["learning_wall_s"] <= steps * 1.0001
+    assert "learner-steps/s (cpu)" in (run.path / "results.md").read_text()
 
 
 def test_batched_run_equals_run_alone(tmp_path):
