@@ -181,7 +181,7 @@ DISC = 0
 RECT = 1
 
 
-VARIANTS = ("plain", "unroll", "rcp", "fast", "baked", "baked_rcp")
+VARIANTS = ("plain", "unroll", "rcp", "fast", "baked", "baked_rcp", "rays", "rays_rcp")
 """Builds of the step kernel (the same physics). ``plain``: the CPU build (ray loops kept as
 loops over per-thread arrays, which the C++ compiler vectorises; exact divisions). For CUDA, where
 such arrays live in slow local memory: ``unroll`` unrolls the ray loops (up to 64 trips) and reads
@@ -190,7 +190,12 @@ two divisions (:func:`~.kernels_geometry.ray_hit_rcp`); ``fast`` adds CUDA fast 
 (approximate division, sqrt, sin, cos). ``baked`` compiles the ray table into the kernel (origins
 and directions become immediates, padding rays vanish) and keeps one running minimum per *sensor*
 rather than per ray, in registers, written once (exact: a minimum does not depend on the order);
-``baked_rcp`` adds the reciprocal. ``baked*`` needs the ``table`` argument.
+``baked_rcp`` adds the reciprocal. ``baked*`` needs the ``table`` argument. ``rays`` turns the
+sensing loops round for large ray tables (P4's 193 sensors): a first pass over the walls keeps
+one bit per wall and ray cluster (the box test), then each ray, in the outer loop, takes its
+running minimum over the walls in a register and folds it into its sensor's reading, so no
+per-ray array is kept (in local memory on a GPU, 0.9 kB a thread for P4); the same arithmetic
+per ray-wall test, so ``rays`` equals ``plain`` bit for bit; ``rays_rcp`` adds the reciprocal.
 
 A build may be suffixed ``/B`` or ``/BxK`` (e.g. ``baked/128x4``): CUDA blocks of B threads and
 ``__launch_bounds__(B, K)``, which caps the registers so that K blocks fit on a multiprocessor
@@ -242,7 +247,8 @@ def step_kernel(
     foot = {"disc": DISC, "rect": RECT}[footprint]
     local_table = name == "plain"  # copy the ray table into per-thread arrays
     baked = name.startswith("baked")
-    ray_test = ray_hit_rcp if name in ("rcp", "fast", "baked_rcp") else ray_hit
+    rays_outer = name.startswith("rays")
+    ray_test = ray_hit_rcp if name in ("rcp", "fast", "baked_rcp", "rays_rcp") else ray_hit
     options = {"max_unroll": 1}
     if name != "plain":
         options = {"max_unroll": 64, "fast_math": name == "fast"}
@@ -500,6 +506,88 @@ def step_kernel(
             else:
                 for j in range(S):
                     state.ranges[i, j] = sb[j]
+        elif wp.static(rays_outer):
+            # pass 1, walls: the near list and, per ray cluster, one bit per wall its box meets
+            # (walls past the 64th have no bit and are always tested: culling never changes a hit)
+            nbits = wp.int64(0)
+            cm0 = wp.int64(0)
+            cm1 = wp.int64(0)
+            cm2 = wp.int64(0)
+            cm3 = wp.int64(0)
+            for k in range(nw):
+                sg = maps.walls[m, k]
+                gap = aabb_gap(x, y, sg)
+                bit = wp.where(k < 64, wp.int64(1) << wp.int64(k), wp.int64(0))
+                nbits = nbits | wp.where(gap <= robot.near_r, bit, wp.int64(0))
+                if gap > sensors.reach:
+                    continue
+                qx = sg[0] - x
+                qy = sg[1] - y
+                ax = c * qx + s * qy
+                ay = c * qy - s * qx
+                qx = sg[2] - x
+                qy = sg[3] - y
+                bx = c * qx + s * qy
+                by = c * qy - s * qx
+                lox = wp.min(ax, bx)
+                hix = wp.max(ax, bx)
+                loy = wp.min(ay, by)
+                hiy = wp.max(ay, by)
+                if box_gap(lox, hix, loy, hiy, sensors.covers[0]) <= 0.0:
+                    cm0 = cm0 | bit
+                if wp.static(G >= 2):
+                    if box_gap(lox, hix, loy, hiy, sensors.covers[1]) <= 0.0:
+                        cm1 = cm1 | bit
+                if wp.static(G >= 3):
+                    if box_gap(lox, hix, loy, hiy, sensors.covers[2]) <= 0.0:
+                        cm2 = cm2 | bit
+                if wp.static(G >= 4):
+                    if box_gap(lox, hix, loy, hiy, sensors.covers[3]) <= 0.0:
+                        cm3 = cm3 | bit
+            state.near[i] = nbits
+            state.near_at[i] = wp.vec3(x, y, float(m))
+            for j in range(sensors.count):
+                state.ranges[i, j] = sensors.par[j][0]
+            # pass 2, rays: each ray's running minimum over the walls its cluster meets
+            for r in range(R):
+                j = sensors.ray_sensor[r]
+                if j < 0:
+                    continue
+                cm = cm3
+                if r < c0e:
+                    cm = cm0
+                elif r < c1e:
+                    cm = cm1
+                elif r < c2e:
+                    cm = cm2
+                ry = sensors.rays[r]
+                b = sensors.ray_range[r]
+                for k in range(nw):
+                    if k < 64:
+                        if ((cm >> wp.int64(k)) & wp.int64(1)) == wp.int64(0):
+                            continue
+                    sg = maps.walls[m, k]
+                    if k >= 64:
+                        if aabb_gap(x, y, sg) > sensors.reach:
+                            continue
+                    qx = sg[0] - x
+                    qy = sg[1] - y
+                    ax = c * qx + s * qy
+                    ay = c * qy - s * qx
+                    qx = sg[2] - x
+                    qy = sg[3] - y
+                    bx = c * qx + s * qy
+                    by = c * qy - s * qx
+                    b = wp.static(ray_test)(b, ax - ry[0], ay - ry[1], bx - ax, by - ay, ry[2], ry[3])
+                state.ranges[i, j] = wp.min(state.ranges[i, j], b)
+            if noise_on != 0:
+                st2 = noise_state(sd, rid, tk, wp.where(do_move != 0, _S_SENSE, _S_SENSE_RESET))
+                for j in range(sensors.count):
+                    sp = sensors.par[j]
+                    val = state.ranges[i, j]
+                    nz = table_normal(wp.randf(st2), ntab)
+                    noisy = wp.clamp(val + (sp[1] + sp[2] * val) * nz, 0.0, sp[0])
+                    state.ranges[i, j] = wp.where(val < sp[0], noisy, val)
         else:
             best = vec_r()
             if wp.static(local_table):
