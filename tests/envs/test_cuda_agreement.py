@@ -95,7 +95,7 @@ def test_variant_names_are_checked():
         parse_variant("baked/16x4")
 
 
-CUDA_BUILDS = [*VARIANTS, "baked/128x4", "baked_rcp/128x4", "rcp/128x4", "rays_rcp/128x4"]
+CUDA_BUILDS = [*VARIANTS, "baked/128x4", "baked_rcp/128x4", "rcp/128x4", "rays_rcp/128x4", "rays_rcp/64x8"]
 
 
 @pytest.mark.gpu
