@@ -148,8 +148,9 @@ class FastStepAndReset:
         """:meth:`_fused_step` replayed from a CUDA graph (``env.cuda_graph = True``): one graph
         launch for the step, the task, the masked reset and the observations, then one copy per
         entry out of the graph's buffers. The first call runs eagerly (it compiles and loads
-        the kernels), the second captures. Python numbers the step reads (``max_steps``, a
-        task's band) are fixed in the graph: call :meth:`release_graph` after changing them."""
+        the kernels), the second captures; ``_step`` then sees the action only. Python numbers
+        the step reads (``max_steps``, a task's band, the reset jitter) are fixed in the graph:
+        call :meth:`release_graph` after changing them."""
         take = self._fast_mdp_plan()[1]
         captured = self.__dict__.get("_step_graph")
         if captured is None:
