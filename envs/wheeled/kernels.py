@@ -61,6 +61,7 @@ from ..noise import noise_state
 from .kernels_geometry import (
     BIG,
     aabb_gap,
+    body_frame,
     box_gap,
     capsule_toi,
     far_from,
@@ -506,70 +507,94 @@ def step_kernel(
             else:
                 for j in range(S):
                     state.ranges[i, j] = sb[j]
-        elif wp.static(rays_outer):
-            # pass 1, walls: the near list and, per ray cluster, one bit per wall its box meets
-            # (walls past the 64th have no bit and are always tested: culling never changes a hit)
-            nbits = wp.int64(0)
-            cm0 = wp.int64(0)
-            cm1 = wp.int64(0)
-            cm2 = wp.int64(0)
-            cm3 = wp.int64(0)
-            for k in range(nw):
-                sg = maps.walls[m, k]
-                gap = aabb_gap(x, y, sg)
-                bit = wp.where(k < 64, wp.int64(1) << wp.int64(k), wp.int64(0))
-                nbits = nbits | wp.where(gap <= robot.near_r, bit, wp.int64(0))
-                if gap > sensors.reach:
-                    continue
-                qx = sg[0] - x
-                qy = sg[1] - y
-                ax = c * qx + s * qy
-                ay = c * qy - s * qx
-                qx = sg[2] - x
-                qy = sg[3] - y
-                bx = c * qx + s * qy
-                by = c * qy - s * qx
-                lox = wp.min(ax, bx)
-                hix = wp.max(ax, bx)
-                loy = wp.min(ay, by)
-                hiy = wp.max(ay, by)
-                if box_gap(lox, hix, loy, hiy, sensors.covers[0]) <= 0.0:
-                    cm0 = cm0 | bit
-                if wp.static(G >= 2):
-                    if box_gap(lox, hix, loy, hiy, sensors.covers[1]) <= 0.0:
-                        cm1 = cm1 | bit
-                if wp.static(G >= 3):
-                    if box_gap(lox, hix, loy, hiy, sensors.covers[2]) <= 0.0:
-                        cm2 = cm2 | bit
-                if wp.static(G >= 4):
-                    if box_gap(lox, hix, loy, hiy, sensors.covers[3]) <= 0.0:
-                        cm3 = cm3 | bit
-            state.near[i] = nbits
-            state.near_at[i] = wp.vec3(x, y, float(m))
-            for j in range(sensors.count):
-                state.ranges[i, j] = sensors.par[j][0]
-            # pass 2, rays: each ray's running minimum over the walls its cluster meets
-            for r in range(R):
-                j = sensors.ray_sensor[r]
-                if j < 0:
-                    continue
-                cm = cm3
-                if r < c0e:
-                    cm = cm0
-                elif r < c1e:
-                    cm = cm1
-                elif r < c2e:
-                    cm = cm2
-                ry = sensors.rays[r]
-                b = sensors.ray_range[r]
+        else:
+            if wp.static(rays_outer):
+                # pass 1, walls: the near list and, per ray cluster, one bit per wall its box meets
+                # (walls past the 64th have no bit and are always tested: culling never changes a hit)
+                nbits = wp.int64(0)
+                cm0 = wp.int64(0)
+                cm1 = wp.int64(0)
+                cm2 = wp.int64(0)
+                cm3 = wp.int64(0)
                 for k in range(nw):
-                    if k < 64:
-                        if ((cm >> wp.int64(k)) & wp.int64(1)) == wp.int64(0):
-                            continue
                     sg = maps.walls[m, k]
-                    if k >= 64:
-                        if aabb_gap(x, y, sg) > sensors.reach:
-                            continue
+                    gap = aabb_gap(x, y, sg)
+                    bit = wp.where(k < 64, wp.int64(1) << wp.int64(k), wp.int64(0))
+                    nbits = nbits | wp.where(gap <= robot.near_r, bit, wp.int64(0))
+                    if gap > sensors.reach:
+                        continue
+                    wb = body_frame(sg, x, y, c, s)
+                    lox = wp.min(wb[0], wb[2])
+                    hix = wp.max(wb[0], wb[2])
+                    loy = wp.min(wb[1], wb[3])
+                    hiy = wp.max(wb[1], wb[3])
+                    if box_gap(lox, hix, loy, hiy, sensors.covers[0]) <= 0.0:
+                        cm0 = cm0 | bit
+                    if wp.static(G >= 2):
+                        if box_gap(lox, hix, loy, hiy, sensors.covers[1]) <= 0.0:
+                            cm1 = cm1 | bit
+                    if wp.static(G >= 3):
+                        if box_gap(lox, hix, loy, hiy, sensors.covers[2]) <= 0.0:
+                            cm2 = cm2 | bit
+                    if wp.static(G >= 4):
+                        if box_gap(lox, hix, loy, hiy, sensors.covers[3]) <= 0.0:
+                            cm3 = cm3 | bit
+                state.near[i] = nbits
+                state.near_at[i] = wp.vec3(x, y, float(m))
+                for j in range(sensors.count):
+                    state.ranges[i, j] = sensors.par[j][0]
+                # pass 2, rays: each ray's running minimum over the walls its cluster meets
+                for r in range(R):
+                    j = sensors.ray_sensor[r]
+                    if j < 0:
+                        continue
+                    cm = cm3
+                    if r < c0e:
+                        cm = cm0
+                    elif r < c1e:
+                        cm = cm1
+                    elif r < c2e:
+                        cm = cm2
+                    ry = sensors.rays[r]
+                    b = sensors.ray_range[r]
+                    for k in range(nw):
+                        if k < 64:
+                            if ((cm >> wp.int64(k)) & wp.int64(1)) == wp.int64(0):
+                                continue
+                        sg = maps.walls[m, k]
+                        if k >= 64:
+                            if aabb_gap(x, y, sg) > sensors.reach:
+                                continue
+                        wb = body_frame(sg, x, y, c, s)
+                        b = wp.static(ray_test)(b, wb[0] - ry[0], wb[1] - ry[1], wb[2] - wb[0], wb[3] - wb[1], ry[2], ry[3])
+                    state.ranges[i, j] = wp.min(state.ranges[i, j], b)
+            else:
+                best = vec_r()
+                if wp.static(local_table):
+                    ox = vec_r()
+                    oy = vec_r()
+                    dx = vec_r()
+                    dy = vec_r()
+                    for r in range(R):
+                        ry = sensors.rays[r]
+                        ox[r] = ry[0]
+                        oy[r] = ry[1]
+                        dx[r] = ry[2]
+                        dy[r] = ry[3]
+                        best[r] = sensors.ray_range[r]
+                else:
+                    for r in range(R):
+                        best[r] = sensors.ray_range[r]
+                nbits = wp.int64(0)
+                for k in range(nw):
+                    sg = maps.walls[m, k]
+                    gap = aabb_gap(x, y, sg)
+                    nbits = nbits | wp.where(
+                        (gap <= robot.near_r) and (k < 64), wp.int64(1) << wp.int64(k), wp.int64(0)
+                    )
+                    if gap > sensors.reach:  # cheap world-frame test first
+                        continue
+                    # wall ends in the body frame
                     qx = sg[0] - x
                     qy = sg[1] - y
                     ax = c * qx + s * qy
@@ -578,98 +603,53 @@ def step_kernel(
                     qy = sg[3] - y
                     bx = c * qx + s * qy
                     by = c * qy - s * qx
-                    b = wp.static(ray_test)(b, ax - ry[0], ay - ry[1], bx - ax, by - ay, ry[2], ry[3])
-                state.ranges[i, j] = wp.min(state.ranges[i, j], b)
-            if noise_on != 0:
-                st2 = noise_state(sd, rid, tk, wp.where(do_move != 0, _S_SENSE, _S_SENSE_RESET))
+                    lox = wp.min(ax, bx)
+                    hix = wp.max(ax, bx)
+                    loy = wp.min(ay, by)
+                    hiy = wp.max(ay, by)
+                    ex = bx - ax
+                    ey = by - ay
+                    # each cluster of rays only meets walls that touch the box its rays can reach
+                    if wp.static(G >= 1):
+                        if box_gap(lox, hix, loy, hiy, sensors.covers[0]) <= 0.0:
+                            for r in range(c0s, c0e):
+                                if wp.static(local_table):
+                                    best[r] = ray_hit(best[r], ax - ox[r], ay - oy[r], ex, ey, dx[r], dy[r])
+                                else:
+                                    ry = sensors.rays[r]
+                                    best[r] = wp.static(ray_test)(best[r], ax - ry[0], ay - ry[1], ex, ey, ry[2], ry[3])
+                    if wp.static(G >= 2):
+                        if box_gap(lox, hix, loy, hiy, sensors.covers[1]) <= 0.0:
+                            for r in range(c1s, c1e):
+                                if wp.static(local_table):
+                                    best[r] = ray_hit(best[r], ax - ox[r], ay - oy[r], ex, ey, dx[r], dy[r])
+                                else:
+                                    ry = sensors.rays[r]
+                                    best[r] = wp.static(ray_test)(best[r], ax - ry[0], ay - ry[1], ex, ey, ry[2], ry[3])
+                    if wp.static(G >= 3):
+                        if box_gap(lox, hix, loy, hiy, sensors.covers[2]) <= 0.0:
+                            for r in range(c2s, c2e):
+                                if wp.static(local_table):
+                                    best[r] = ray_hit(best[r], ax - ox[r], ay - oy[r], ex, ey, dx[r], dy[r])
+                                else:
+                                    ry = sensors.rays[r]
+                                    best[r] = wp.static(ray_test)(best[r], ax - ry[0], ay - ry[1], ex, ey, ry[2], ry[3])
+                    if wp.static(G >= 4):
+                        if box_gap(lox, hix, loy, hiy, sensors.covers[3]) <= 0.0:
+                            for r in range(c3s, c3e):
+                                if wp.static(local_table):
+                                    best[r] = ray_hit(best[r], ax - ox[r], ay - oy[r], ex, ey, dx[r], dy[r])
+                                else:
+                                    ry = sensors.rays[r]
+                                    best[r] = wp.static(ray_test)(best[r], ax - ry[0], ay - ry[1], ex, ey, ry[2], ry[3])
+                state.near[i] = nbits
+                state.near_at[i] = wp.vec3(x, y, float(m))
                 for j in range(sensors.count):
-                    sp = sensors.par[j]
-                    val = state.ranges[i, j]
-                    nz = table_normal(wp.randf(st2), ntab)
-                    noisy = wp.clamp(val + (sp[1] + sp[2] * val) * nz, 0.0, sp[0])
-                    state.ranges[i, j] = wp.where(val < sp[0], noisy, val)
-        else:
-            best = vec_r()
-            if wp.static(local_table):
-                ox = vec_r()
-                oy = vec_r()
-                dx = vec_r()
-                dy = vec_r()
+                    state.ranges[i, j] = sensors.par[j][0]
                 for r in range(R):
-                    ry = sensors.rays[r]
-                    ox[r] = ry[0]
-                    oy[r] = ry[1]
-                    dx[r] = ry[2]
-                    dy[r] = ry[3]
-                    best[r] = sensors.ray_range[r]
-            else:
-                for r in range(R):
-                    best[r] = sensors.ray_range[r]
-            nbits = wp.int64(0)
-            for k in range(nw):
-                sg = maps.walls[m, k]
-                gap = aabb_gap(x, y, sg)
-                nbits = nbits | wp.where(
-                    (gap <= robot.near_r) and (k < 64), wp.int64(1) << wp.int64(k), wp.int64(0)
-                )
-                if gap > sensors.reach:  # cheap world-frame test first
-                    continue
-                # wall ends in the body frame
-                qx = sg[0] - x
-                qy = sg[1] - y
-                ax = c * qx + s * qy
-                ay = c * qy - s * qx
-                qx = sg[2] - x
-                qy = sg[3] - y
-                bx = c * qx + s * qy
-                by = c * qy - s * qx
-                lox = wp.min(ax, bx)
-                hix = wp.max(ax, bx)
-                loy = wp.min(ay, by)
-                hiy = wp.max(ay, by)
-                ex = bx - ax
-                ey = by - ay
-                # each cluster of rays only meets walls that touch the box its rays can reach
-                if wp.static(G >= 1):
-                    if box_gap(lox, hix, loy, hiy, sensors.covers[0]) <= 0.0:
-                        for r in range(c0s, c0e):
-                            if wp.static(local_table):
-                                best[r] = ray_hit(best[r], ax - ox[r], ay - oy[r], ex, ey, dx[r], dy[r])
-                            else:
-                                ry = sensors.rays[r]
-                                best[r] = wp.static(ray_test)(best[r], ax - ry[0], ay - ry[1], ex, ey, ry[2], ry[3])
-                if wp.static(G >= 2):
-                    if box_gap(lox, hix, loy, hiy, sensors.covers[1]) <= 0.0:
-                        for r in range(c1s, c1e):
-                            if wp.static(local_table):
-                                best[r] = ray_hit(best[r], ax - ox[r], ay - oy[r], ex, ey, dx[r], dy[r])
-                            else:
-                                ry = sensors.rays[r]
-                                best[r] = wp.static(ray_test)(best[r], ax - ry[0], ay - ry[1], ex, ey, ry[2], ry[3])
-                if wp.static(G >= 3):
-                    if box_gap(lox, hix, loy, hiy, sensors.covers[2]) <= 0.0:
-                        for r in range(c2s, c2e):
-                            if wp.static(local_table):
-                                best[r] = ray_hit(best[r], ax - ox[r], ay - oy[r], ex, ey, dx[r], dy[r])
-                            else:
-                                ry = sensors.rays[r]
-                                best[r] = wp.static(ray_test)(best[r], ax - ry[0], ay - ry[1], ex, ey, ry[2], ry[3])
-                if wp.static(G >= 4):
-                    if box_gap(lox, hix, loy, hiy, sensors.covers[3]) <= 0.0:
-                        for r in range(c3s, c3e):
-                            if wp.static(local_table):
-                                best[r] = ray_hit(best[r], ax - ox[r], ay - oy[r], ex, ey, dx[r], dy[r])
-                            else:
-                                ry = sensors.rays[r]
-                                best[r] = wp.static(ray_test)(best[r], ax - ry[0], ay - ry[1], ex, ey, ry[2], ry[3])
-            state.near[i] = nbits
-            state.near_at[i] = wp.vec3(x, y, float(m))
-            for j in range(sensors.count):
-                state.ranges[i, j] = sensors.par[j][0]
-            for r in range(R):
-                j = sensors.ray_sensor[r]
-                if j >= 0:
-                    state.ranges[i, j] = wp.min(state.ranges[i, j], best[r])
+                    j = sensors.ray_sensor[r]
+                    if j >= 0:
+                        state.ranges[i, j] = wp.min(state.ranges[i, j], best[r])
             if noise_on != 0:
                 st2 = noise_state(sd, rid, tk, wp.where(do_move != 0, _S_SENSE, _S_SENSE_RESET))
                 for j in range(sensors.count):

@@ -225,6 +225,17 @@ def aabb_gap(x: float, y: float, sg: wp.vec4) -> float:
 
 
 @wp.func
+def body_frame(sg: wp.vec4, x: float, y: float, c: float, s: float) -> wp.vec4:
+    """Segment ``sg`` (x0, y0, x1, y1) in the frame of a robot at (x, y) with heading cos ``c``,
+    sin ``s``: (ax, ay, bx, by), m (the arithmetic of the sensing loops, term for term)."""
+    qx = sg[0] - x
+    qy = sg[1] - y
+    rx = sg[2] - x
+    ry = sg[3] - y
+    return wp.vec4(c * qx + s * qy, c * qy - s * qx, c * rx + s * ry, c * ry - s * rx)
+
+
+@wp.func
 def far_from(x: float, y: float, sg: wp.vec4, reach: float) -> bool:
     """Whether the segment's bounding box is more than ``reach`` from point (x, y) on some axis.
 
