@@ -182,7 +182,7 @@ DISC = 0
 RECT = 1
 
 
-VARIANTS = ("plain", "unroll", "rcp", "fast", "baked", "baked_rcp", "rays", "rays_rcp")
+VARIANTS = ("plain", "unroll", "rcp", "fast", "baked", "baked_rcp", "rays", "rays_rcp", "rays4", "rays4_rcp")
 """Builds of the step kernel (the same physics). ``plain``: the CPU build (ray loops kept as
 loops over per-thread arrays, which the C++ compiler vectorises; exact divisions). For CUDA, where
 such arrays live in slow local memory: ``unroll`` unrolls the ray loops (up to 64 trips) and reads
@@ -197,6 +197,8 @@ one bit per wall and ray cluster (the box test), then each ray, in the outer loo
 running minimum over the walls in a register and folds it into its sensor's reading, so no
 per-ray array is kept (in local memory on a GPU, 0.9 kB a thread for P4); the same arithmetic
 per ray-wall test, so ``rays`` equals ``plain`` bit for bit; ``rays_rcp`` adds the reciprocal.
+``rays4`` / ``rays4_rcp`` take four rays at a time (clusters are padded to multiples of four):
+one wall load and transform serve four independent minima.
 
 A build may be suffixed ``/B`` or ``/BxK`` (e.g. ``baked/128x4``): CUDA blocks of B threads and
 ``__launch_bounds__(B, K)``, which caps the registers so that K blocks fit on a multiprocessor
@@ -249,7 +251,8 @@ def step_kernel(
     local_table = name == "plain"  # copy the ray table into per-thread arrays
     baked = name.startswith("baked")
     rays_outer = name.startswith("rays")
-    ray_test = ray_hit_rcp if name in ("rcp", "fast", "baked_rcp", "rays_rcp") else ray_hit
+    rays4 = name.startswith("rays4")
+    ray_test = ray_hit_rcp if name in ("rcp", "fast", "baked_rcp", "rays_rcp", "rays4_rcp") else ray_hit
     options = {"max_unroll": 1}
     if name != "plain":
         options = {"max_unroll": 64, "fast_math": name == "fast"}
@@ -258,6 +261,8 @@ def step_kernel(
         options["block_dim"] = block
         kernel_kw["launch_bounds"] = block if blocks is None else (block, blocks)
     R = clusters[-1][1]
+    if rays4 and any(a % 4 or b % 4 for a, b in clusters):
+        raise ValueError(f"variant {variant!r}: the ray clusters {clusters} are not padded to multiples of 4")
     G = len(clusters)
     padded = list(clusters) + [(R, R)] * (MAX_CLUSTERS - G)
     (c0s, c0e), (c1s, c1e), (c2s, c2e), (c3s, c3e) = padded
@@ -544,7 +549,51 @@ def step_kernel(
                 for j in range(sensors.count):
                     state.ranges[i, j] = sensors.par[j][0]
                 # pass 2, rays: each ray's running minimum over the walls its cluster meets
-                for r in range(R):
+                if wp.static(rays4):
+                    for r4 in range(R // 4):
+                        r = r4 * 4
+                        cm = cm3
+                        if r < c0e:
+                            cm = cm0
+                        elif r < c1e:
+                            cm = cm1
+                        elif r < c2e:
+                            cm = cm2
+                        ra = sensors.rays[r]
+                        rb = sensors.rays[r + 1]
+                        rc = sensors.rays[r + 2]
+                        rd = sensors.rays[r + 3]
+                        ba = sensors.ray_range[r]
+                        bb = sensors.ray_range[r + 1]
+                        bc = sensors.ray_range[r + 2]
+                        bd = sensors.ray_range[r + 3]
+                        for k in range(nw):
+                            if k < 64:
+                                if ((cm >> wp.int64(k)) & wp.int64(1)) == wp.int64(0):
+                                    continue
+                            sg = maps.walls[m, k]
+                            if k >= 64:
+                                if aabb_gap(x, y, sg) > sensors.reach:
+                                    continue
+                            wb = body_frame(sg, x, y, c, s)
+                            ex = wb[2] - wb[0]
+                            ey = wb[3] - wb[1]
+                            ba = wp.static(ray_test)(ba, wb[0] - ra[0], wb[1] - ra[1], ex, ey, ra[2], ra[3])
+                            bb = wp.static(ray_test)(bb, wb[0] - rb[0], wb[1] - rb[1], ex, ey, rb[2], rb[3])
+                            bc = wp.static(ray_test)(bc, wb[0] - rc[0], wb[1] - rc[1], ex, ey, rc[2], rc[3])
+                            bd = wp.static(ray_test)(bd, wb[0] - rd[0], wb[1] - rd[1], ex, ey, rd[2], rd[3])
+                        for q in range(4):
+                            j = sensors.ray_sensor[r + q]
+                            if j >= 0:
+                                bq = ba
+                                if q == 1:
+                                    bq = bb
+                                elif q == 2:
+                                    bq = bc
+                                elif q == 3:
+                                    bq = bd
+                                state.ranges[i, j] = wp.min(state.ranges[i, j], bq)
+                for r in range(wp.static(0 if rays4 else R)):
                     j = sensors.ray_sensor[r]
                     if j < 0:
                         continue

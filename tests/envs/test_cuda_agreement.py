@@ -68,13 +68,13 @@ CASES = [("p1", "p1_complex"), ("p4", "p4_room")]
 
 @pytest.mark.parametrize("preset,m", CASES)
 def test_wheeled_builds_agree_on_cpu(preset, m, monkeypatch):
-    """On the CPU, ``unroll``, ``baked`` and ``rays`` are bit-identical to ``plain`` (the same
+    """On the CPU, ``unroll``, ``baked``, ``rays`` and ``rays4`` are bit-identical to ``plain`` (the same
     arithmetic; a minimum per sensor equals the minimum over its rays, in any order);
     ``baked_rcp``, ``rays_rcp`` and ``fast`` agree within float rounding (checked here for
     ``baked_rcp`` and ``rays_rcp``; ``fast`` on CUDA below)."""
     ref = _fleet(preset, m, 128, 30, "cpu", "plain", monkeypatch)
     # each build is a fresh compile (~10 s cold on CI): P4's rectangle gets the baked one only
-    for exact in ("unroll", "baked", "rays") if preset == "p1" else ("baked", "rays"):
+    for exact in ("unroll", "baked", "rays", "rays4") if preset == "p1" else ("baked", "rays", "rays4"):
         got = _fleet(preset, m, 128, 30, "cpu", exact, monkeypatch)
         assert all(torch.equal(ref[f], got[f]) for f in FIELDS), exact
     for close in ("baked_rcp",) if preset == "p1" else ("rays_rcp",):
@@ -93,9 +93,11 @@ def test_variant_names_are_checked():
         parse_variant("turbo")
     with pytest.raises(ValueError, match="B must be in"):
         parse_variant("baked/16x4")
+    with pytest.raises(ValueError, match="not padded to multiples of 4"):
+        step_kernel("disc", ((0, 6),), "rays4")
 
 
-CUDA_BUILDS = [*VARIANTS, "baked/128x4", "baked_rcp/128x4", "rcp/128x4", "rays_rcp/128x4", "rays_rcp/64x8"]
+CUDA_BUILDS = [*VARIANTS, "baked/128x4", "baked_rcp/128x4", "rcp/128x4", "rays_rcp/128x4", "rays_rcp/64x8", "rays4_rcp/64x8"]
 
 
 @pytest.mark.gpu
