@@ -90,20 +90,22 @@ _cuda_kernels: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # model 
 
 def cuda_variant(model: Model) -> str:
     """The CUDA build for this model: :data:`CUDA_KERNEL_ENV` if set, else ``baked_rcp/128x4``
-    for a small ray table (P1's 21 rays) and ``rays_rcp/64x8`` otherwise (P4's 193).
+    for a small ray table (P1's 21 rays) and ``rays4_rcp/64x8`` otherwise (P4's 193).
 
     Measured (``benchmarks/wheeled_step.py --cuda-kernels ...``): P1 at 16.8 M robots, one H200
     (2026-12-21): ``plain`` 4.6e8, ``baked/128x4`` 1.4e9 (bit-exact arithmetic),
     ``baked_rcp/128x4`` 1.9e9 robot-steps/s (H100, 2026-12-22: 4.55e8 / 1.92e9; ``rays_rcp``
     2.85e8); P4 at 1 M robots, one H100 (2026-12-22): ``plain`` 2.27e7, ``rcp/128x4`` 3.45e7,
-    ``rays/128x4`` 6.88e7 (bit-exact), ``rays_rcp/64x8`` 7.34e7 (H200, 2026-12-21: ``fast/128x4``
-    5.8e7 with fast math, where a grazing beam can flip between hit and miss against the CPU).
+    ``rays/128x4`` 6.88e7 (bit-exact), ``rays_rcp/64x8`` 7.34e7, and in a later run ``rays4/64x8``
+    9.04e7 (bit-exact), ``rays4_rcp/64x8`` 9.30e7 (``rcp/128x4`` 3.43e7 and ``rays_rcp/64x8``
+    7.37e7 in that run); H200, 2026-12-21: ``fast/128x4`` 5.8e7 with fast math, where a grazing
+    beam can flip between hit and miss against the CPU.
     """
     env = os.environ.get(CUDA_KERNEL_ENV)
     if env:
         return env
     real = int((model.ray_sensor >= 0).sum())
-    return "baked_rcp/128x4" if real <= BAKED_MAX_RAYS else "rays_rcp/64x8"
+    return "baked_rcp/128x4" if real <= BAKED_MAX_RAYS else "rays4_rcp/64x8"
 
 
 def _kernel(model: Model):
