@@ -50,6 +50,7 @@ WALL = {
     "ppo": {"metrics.csv": ["wall_s"], "results.json": ["wall_s"], "checkpoints/last.pt": ["wall_s"],
             "results.md": ["wall"], "logs/ppo/scalars/wall_s.csv": None},  # None: a wall-time series
     "dogged": {"results.json": ["wall_seconds_session"], "checkpoints/session.pt": ["wall_s"]},
+    "ensemble_tbf": {"results.json": ["learning_wall_s", "learner_steps_per_s"], "results.md": ["wall"]},
 }
 
 
@@ -113,6 +114,7 @@ def _without(path: Path, rel: str, fields) -> object:
         out, masked = [], False
         for line in path.read_text().splitlines():
             line = re.sub(r"[0-9.]+ s wall", "? s wall", line)
+            line = re.sub(r"[0-9.e+]+ learner-steps/s", "? learner-steps/s", line)
             if line.startswith("|"):
                 masked = masked or line.rstrip(" |").endswith("wall [s]")
                 if masked and not line.startswith("|---"):

@@ -424,7 +424,7 @@ def results_table(config: Config, summary: dict) -> str:
              f"| learning time, unlearned runs counted at the budget | {_fmt(summary['learning_minutes_censored'])} | - |",
              f"| mistakes before learning | {_fmt(summary['mistakes_to_learn'])} | - |", ""]
     if "learning_wall_s" in summary:
-        lines += [f"Learning loop: {summary['learning_wall_s']:.1f} s of wall time, "
+        lines += [f"Learning loop (this process): {summary['learning_wall_s']:.1f} s wall, "
                   f"{summary['learner_steps_per_s']:.3g} learner-steps/s ({config.device}).", ""]
     for m, ev in summary.get("evaluation", {}).items():
         lines += [f"Frozen ensembles on {m} ({ev['minutes']:g} min each): {ev['clean_runs']} of {ev['runs']} runs "
