@@ -62,7 +62,9 @@ Arguments
     ``start``, ``jitter``, ``stagger``, ``flat_observation``, ``map_id``, ``device``,
     ``cuda_graph`` (on CUDA, replay each step -- simulator, task, masked reset, observations --
     from one captured CUDA graph: :class:`~fuzzyrl.envs.fast_mdp.FastStepAndReset`; off by
-    default until measured on a card).
+    default: on an H100 a rollout ran 2.6-2.8x faster with it at 4 096-65 536 robots and the
+    same at 1 M, but the graph fixes the Python numbers of the step, such as ``max_steps``,
+    until ``env.release_graph()``).
 
 Speed
     ``env.rollout`` and TorchRL collectors step through a fused ``step_and_maybe_reset``

@@ -59,6 +59,7 @@ from .controller import FuzzyController
 
 __all__ = ["ControllerKernel", "BACKENDS", "BUILDS", "auto_build"]
 
+
 def auto_build(device: torch.device | str, backend: str = "warp") -> str:
     """The Warp build ``build="auto"`` starts with: ``"baked"`` on CUDA (a ``refresh()`` then
     moves it to ``"static"``), ``"generic"`` on the CPU or for the native backend."""
