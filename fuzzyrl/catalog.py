@@ -171,8 +171,9 @@ def maps() -> list[dict[str, Any]]:
         out.append({"name": name, "size_m": f"{xs.max() - xs.min():.2f} x {ys.max() - ys.min():.2f}",
                     "walls": int(m.segments.shape[0]), "starts": int(m.start.shape[0]),
                     "description": m.description})
-    out.append({"name": "random_maze:ROWSxCOLS:SEED", "size_m": "-", "walls": "-", "starts": 1,
-                "description": "a perfect maze generated from the seed (e.g. random_maze:6x8:3)"})
+    out.append({"name": "random_maze:ROWSxCOLS:SEED[:CELL]", "size_m": "-", "walls": "-", "starts": 1,
+                "description": "a perfect maze generated from the seed, cells of CELL m (default 1; "
+                               "e.g. random_maze:6x8:3, random_maze:4x4:101:0.8)"})
     return out
 
 

@@ -21,7 +21,7 @@ takes under a second, 3000 x 3000 would take hours)"""
 
 def check_wheeled_map(key: str, name) -> None:
     """Raise :class:`ConfigError` unless ``name`` is a wheeled map :func:`get_map` can load: a
-    built-in name, a map file, or a ``random_maze:RxC[:SEED]`` of at most :data:`MAZE_CELLS_MAX`
+    built-in name, a map file, or a ``random_maze:RxC[:SEED[:CELL]]`` of at most :data:`MAZE_CELLS_MAX`
     cells. The map is loaded (and validated by its parser) here."""
     from fuzzyrl.envs.wheeled.maps import get_map
 

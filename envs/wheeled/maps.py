@@ -419,7 +419,9 @@ def builtin_maps() -> list[str]:
 def get_map(name_or_path: str | Path | Map) -> Map:
     """A built-in map by name, a map file by path, or a :class:`Map` passed through.
 
-    ``"random_maze:ROWSxCOLS:SEED"`` (e.g. ``"random_maze:6x8:3"``) builds :func:`random_maze`.
+    ``"random_maze:ROWSxCOLS:SEED"`` (e.g. ``"random_maze:6x8:3"``) builds :func:`random_maze`
+    with 1 m cells; ``"random_maze:ROWSxCOLS:SEED:CELL"`` (e.g. ``"random_maze:4x4:101:0.8"``)
+    with cells of CELL metres (narrow held-out mazes in a config).
     """
     if isinstance(name_or_path, Map):
         return name_or_path
@@ -427,12 +429,18 @@ def get_map(name_or_path: str | Path | Map) -> Map:
     if s.startswith("random_maze"):
         parts = s.split(":")
         try:
+            if parts[0] != "random_maze" or len(parts) > 4:
+                raise ValueError
             rows, cols = (int(v) for v in parts[1].split("x"))
             seed = int(parts[2]) if len(parts) > 2 else 0
+            cell = float(parts[3]) if len(parts) > 3 else 1.0
         except (IndexError, ValueError):
             raise MapError(
-                f"map {s!r}: expected 'random_maze:ROWSxCOLS[:SEED]', e.g. 'random_maze:6x8:3'"
+                f"map {s!r}: expected 'random_maze:ROWSxCOLS[:SEED[:CELL]]' (CELL in m, default 1), "
+                "e.g. 'random_maze:6x8:3' or 'random_maze:4x4:101:0.8'"
             ) from None
+        if len(parts) > 3:
+            return random_maze(rows, cols, seed=seed, cell=cell, name=f"random_maze_{rows}x{cols}_s{seed}_c{cell:g}")
         return random_maze(rows, cols, seed=seed)
     p = Path(s)
     if p.suffix == ".json" or p.is_file():
@@ -442,7 +450,7 @@ def get_map(name_or_path: str | Path | Map) -> Map:
         m = load_map(builtin)
         return replace(m, source=f"builtin:{s}")
     raise MapError(
-        f"map {s!r}: not a built-in map ({', '.join(builtin_maps())}), a .json file or 'random_maze:RxC:SEED'"
+        f"map {s!r}: not a built-in map ({', '.join(builtin_maps())}), a .json file or 'random_maze:RxC:SEED[:CELL]'"
     )
 
 

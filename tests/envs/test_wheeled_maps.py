@@ -176,6 +176,18 @@ def test_unreadable_map_files(tmp_path):
         get_map("no_such_maze")
     with pytest.raises(MapError, match="random_maze:ROWSxCOLS"):
         get_map("random_maze:6by8")
+    for bad in ("random_maze:4x4:1:wide", "random_maze:4x4:1:0.8:9", "random_mazes:4x4"):
+        with pytest.raises(MapError, match=r"random_maze:ROWSxCOLS\[:SEED\[:CELL\]\]"):
+            get_map(bad)
+    with pytest.raises(MapError, match="cell must be a positive size"):
+        get_map("random_maze:4x4:1:-0.5")
+
+
+def test_random_maze_cell_size_by_name():
+    """``random_maze:RxC:SEED:CELL``: the same maze scaled to CELL-metre cells, named apart."""
+    wide, narrow = get_map("random_maze:4x4:101"), get_map("random_maze:4x4:101:0.8")
+    assert np.allclose(narrow.segments, wide.segments * 0.8, atol=1e-6)
+    assert wide.name == "random_maze_4x4_s101" and narrow.name == "random_maze_4x4_s101_c0.8"
 
 
 def test_map_objects_are_validated_too():
