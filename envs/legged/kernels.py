@@ -64,56 +64,62 @@ from .kernels_structs import MODULE_OPTIONS, Params, SimState
 
 wp.set_module_options(MODULE_OPTIONS)
 
-__all__ = ["field_step", "step_kernel", "cuda_step_kernel", "CUDA_VARIANTS"]
+__all__ = ["walk_robot", "field_contacts", "sense_robot", "field_step", "step_kernel", "walk_kernel", "contacts_kernel", "sense_kernel", "cuda_step_kernels", "CUDA_VARIANTS", "STEP_PHASES"]
 
 
 @wp.func
-def field_step(f: int, p: Params, s: SimState):
+def walk_robot(i: int, p: Params, s: SimState):
+    """Phase 1 of the step for robot i: command delay, falls, the walking step from the step
+    table plus Gaussian noise, collision with walls, goal boxes and posts (reads and writes
+    robot i only)."""
+    tick = s.tick[i]
+    new = wp.clamp(s.cmd[i], 0, p.n_cmd - 1)
+    ex = new
+    if p.delay > 0:
+        ex = s.cmd_buf[i, 0]
+        for k in range(p.delay - 1):
+            s.cmd_buf[i, k] = s.cmd_buf[i, k + 1]
+        s.cmd_buf[i, p.delay - 1] = new
+    rng = noise_state(p.seed, i + p.id_offset, tick, STREAM_MOTION)
+    fallen = s.fallen[i]
+    if fallen == 0 and p.noisy != 0 and p.fall_prob > 0.0:
+        u, rng = randf_(rng)
+        if u < p.fall_prob:
+            fallen = p.standup_steps
+    mv = ex
+    if fallen > 0:
+        if ex == Command.STAND_UP:
+            fallen = fallen - 1
+        mv = Command.STAND
+    s.fallen[i] = fallen
+    s.exec_cmd[i] = ex
+    step = p.table[mv]
+    s.odo[i] = p.odo_table[mv]
+    q = s.pose[i]
+    d = step
+    if p.noisy != 0 and wp.length_sq(step) > 0.0:
+        n0, rng = randn(rng, p)
+        n1, rng = randn(rng, p)
+        n2, rng = randn(rng, p)
+        d = wp.vec3(
+            step[0] + n0 * (p.noise_rel[0] * wp.abs(step[0]) + p.noise_abs[0]),
+            step[1] + n1 * (p.noise_rel[1] * wp.abs(step[1]) + p.noise_abs[1]),
+            step[2] + n2 * (p.noise_rel[2] * wp.abs(step[2]) + p.noise_abs[2]),
+        )
+    mid = q[2] + 0.5 * d[2]
+    sm, cm = fast_sincos(mid)
+    xy = wp.vec2(q[0] + d[0] * cm - d[1] * sm, q[1] + d[0] * sm + d[1] * cm)
+    xy = push_out(xy, p.robot_r, p)
+    s.pose[i] = wp.vec3(xy[0], xy[1], wrap(q[2] + d[2]))
+    s.rvel[i] = (xy - wp.vec2(q[0], q[1])) / p.step_time
+
+
+@wp.func
+def field_contacts(f: int, p: Params, s: SimState):
+    """Phases 2-5 of the step for field f: robot-robot separation, kicks and pushes, the ball's
+    roll and bounces, goal detection (reads the walked robots of the field, writes the field)."""
     R = p.robots_per_field
     base = f * R
-    # 1. robots walk
-    for r in range(R):
-        i = base + r
-        tick = s.tick[i]
-        new = wp.clamp(s.cmd[i], 0, p.n_cmd - 1)
-        ex = new
-        if p.delay > 0:
-            ex = s.cmd_buf[i, 0]
-            for k in range(p.delay - 1):
-                s.cmd_buf[i, k] = s.cmd_buf[i, k + 1]
-            s.cmd_buf[i, p.delay - 1] = new
-        rng = noise_state(p.seed, i + p.id_offset, tick, STREAM_MOTION)
-        fallen = s.fallen[i]
-        if fallen == 0 and p.noisy != 0 and p.fall_prob > 0.0:
-            u, rng = randf_(rng)
-            if u < p.fall_prob:
-                fallen = p.standup_steps
-        mv = ex
-        if fallen > 0:
-            if ex == Command.STAND_UP:
-                fallen = fallen - 1
-            mv = Command.STAND
-        s.fallen[i] = fallen
-        s.exec_cmd[i] = ex
-        step = p.table[mv]
-        s.odo[i] = p.odo_table[mv]
-        q = s.pose[i]
-        d = step
-        if p.noisy != 0 and wp.length_sq(step) > 0.0:
-            n0, rng = randn(rng, p)
-            n1, rng = randn(rng, p)
-            n2, rng = randn(rng, p)
-            d = wp.vec3(
-                step[0] + n0 * (p.noise_rel[0] * wp.abs(step[0]) + p.noise_abs[0]),
-                step[1] + n1 * (p.noise_rel[1] * wp.abs(step[1]) + p.noise_abs[1]),
-                step[2] + n2 * (p.noise_rel[2] * wp.abs(step[2]) + p.noise_abs[2]),
-            )
-        mid = q[2] + 0.5 * d[2]
-        sm, cm = fast_sincos(mid)
-        xy = wp.vec2(q[0] + d[0] * cm - d[1] * sm, q[1] + d[0] * sm + d[1] * cm)
-        xy = push_out(xy, p.robot_r, p)
-        s.pose[i] = wp.vec3(xy[0], xy[1], wrap(q[2] + d[2]))
-        s.rvel[i] = (xy - wp.vec2(q[0], q[1])) / p.step_time
     # 2. robots of a field do not overlap
     if R > 1:
         for a in range(R):
@@ -188,15 +194,32 @@ def field_step(f: int, p: Params, s: SimState):
         if scored != 0:
             s.goal_t[f] = s.t[base] + 1
     s.scored[f] = scored
-    # 6. perception, features, monitor, reward
+
+
+@wp.func
+def sense_robot(i: int, f: int, p: Params, s: SimState):
+    """Phase 6 of the step for robot i of field f: head pan, camera detection and the local map,
+    the P2 feature state, the monitor view and the reward; then the robot's clocks tick (reads
+    field f's ball and goal event, writes robot i only)."""
+    scored = s.scored[f]
+    tick = s.tick[i]
+    odo = wp.where(p.odometry != 0, s.odo[i], wp.vec4(0.0, 0.0, 1.0, 0.0))
+    perceive(i, f, odo, p.cv_decay, tick, STREAM_PERCEPTION, True, p, s)
+    finish_robot(i, f, scored, True, p, s)
+    s.tick[i] = tick + 1
+    s.t[i] = s.t[i] + 1
+
+
+@wp.func
+def field_step(f: int, p: Params, s: SimState):
+    """The whole primitive step of field f, phases 1-6 in order (one thread per field)."""
+    R = p.robots_per_field
+    base = f * R
     for r in range(R):
-        i = base + r
-        tick = s.tick[i]
-        odo = wp.where(p.odometry != 0, s.odo[i], wp.vec4(0.0, 0.0, 1.0, 0.0))
-        perceive(i, f, odo, p.cv_decay, tick, STREAM_PERCEPTION, True, p, s)
-        finish_robot(i, f, scored, True, p, s)
-        s.tick[i] = tick + 1
-        s.t[i] = s.t[i] + 1
+        walk_robot(base + r, p, s)
+    field_contacts(f, p, s)
+    for r in range(R):
+        sense_robot(base + r, f, p, s)
 
 
 @wp.kernel
@@ -205,24 +228,54 @@ def step_kernel(p: Params, s: SimState):
     field_step(wp.tid(), p, s)
 
 
-CUDA_VARIANTS = ("plain", "unroll", "fast")
+@wp.kernel
+def walk_kernel(p: Params, s: SimState):
+    """Phase 1 of the step (:func:`walk_robot`), one thread per robot."""
+    walk_robot(wp.tid(), p, s)
+
+
+@wp.kernel
+def contacts_kernel(p: Params, s: SimState):
+    """Phases 2-5 of the step (:func:`field_contacts`), one thread per field."""
+    field_contacts(wp.tid(), p, s)
+
+
+@wp.kernel
+def sense_kernel(p: Params, s: SimState):
+    """Phase 6 of the step (:func:`sense_robot`), one thread per robot."""
+    i = wp.tid()
+    sense_robot(i, i // p.robots_per_field, p, s)
+
+
+CUDA_VARIANTS = ("plain", "unroll", "fast", "split")
 """CUDA builds of the step. ``plain``: :data:`step_kernel` as on the CPU (loops not unrolled);
 ``unroll``: loops of up to 16 constant trips unrolled (per-object and per-substep values kept in
-registers rather than a GPU thread's local memory); ``fast``: ``unroll`` with CUDA fast math.
-A build may be suffixed ``/B`` or ``/BxK`` (e.g. ``plain/128x4``): blocks of B threads and
-``__launch_bounds__(B, K)`` (registers capped so that K blocks fit on a multiprocessor)."""
+registers rather than a GPU thread's local memory); ``fast``: ``unroll`` with CUDA fast math;
+``split``: the step as three launches, :data:`walk_kernel` (a thread per robot),
+:data:`contacts_kernel` (a thread per field) and :data:`sense_kernel` (a thread per robot): the
+same functions in the same order as ``plain``, in kernels a third of its size that hold fewer
+registers, so more threads hide the memory latency (the phases meet only through the state
+arrays, so splitting changes no value). A build may be suffixed ``/B`` or ``/BxK`` (e.g.
+``plain/128x4``): blocks of B threads and ``__launch_bounds__(B, K)`` (registers capped so that K
+blocks fit on a multiprocessor)."""
+
+STEP_PHASES = ((walk_kernel, "robots"), (contacts_kernel, "fields"), (sense_kernel, "robots"))
+"""The ``split`` step: its kernels in launch order, each with what it has a thread for."""
 
 
 @functools.cache
-def cuda_step_kernel(variant: str = "plain"):
-    """The step kernel built for CUDA as ``variant`` (see :data:`CUDA_VARIANTS`)."""
+def cuda_step_kernels(variant: str = "plain") -> tuple[tuple[wp.Kernel, str], ...]:
+    """The launches of one step built as ``variant`` (see :data:`CUDA_VARIANTS`): (kernel,
+    ``"fields"`` or ``"robots"``, the launch dimension) in launch order. The kernels run on any
+    device; they are meant for CUDA (the CPU runs :data:`step_kernel`)."""
     name, _, bounds = variant.partition("/")
     if name not in CUDA_VARIANTS:
         raise ValueError(f"variant: {name!r} is not one of {CUDA_VARIANTS} (optionally /B or /BxK)")
-    if name == "plain" and not bounds:
-        return step_kernel
+    phases = STEP_PHASES if name == "split" else ((step_kernel, "fields"),)
+    if name in ("plain", "split") and not bounds:
+        return phases
     options = dict(MODULE_OPTIONS)
-    if name != "plain":
+    if name in ("unroll", "fast"):
         options |= {"max_unroll": 16, "fast_math": name == "fast"}
     kw = {}
     if bounds:
@@ -233,9 +286,26 @@ def cuda_step_kernel(variant: str = "plain"):
             raise ValueError(f"variant: {variant!r}: expected NAME/B or NAME/BxK with integers") from None
         options["block_dim"] = block
         kw["launch_bounds"] = block if blocks is None else (block, blocks)
+    build = functools.partial(wp.kernel, module="unique", module_options=options, **kw)
+    if name != "split":
 
-    @wp.kernel(module="unique", module_options=options, **kw)
-    def step_cuda(p: Params, s: SimState):
-        field_step(wp.tid(), p, s)
+        @build
+        def step_cuda(p: Params, s: SimState):
+            field_step(wp.tid(), p, s)
 
-    return step_cuda
+        return ((step_cuda, "fields"),)
+
+    @build
+    def walk_cuda(p: Params, s: SimState):
+        walk_robot(wp.tid(), p, s)
+
+    @build
+    def contacts_cuda(p: Params, s: SimState):
+        field_contacts(wp.tid(), p, s)
+
+    @build
+    def sense_cuda(p: Params, s: SimState):
+        i = wp.tid()
+        sense_robot(i, i // p.robots_per_field, p, s)
+
+    return ((walk_cuda, "robots"), (contacts_cuda, "fields"), (sense_cuda, "robots"))

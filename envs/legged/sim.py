@@ -125,13 +125,17 @@ class SoccerSim:
         block = kernel.module.options.get("block_dim", 256)  # a bounded CUDA build's block size
         return self._wp.launch(kernel, dim=dim, inputs=inputs, device=self._wp_device, block_dim=block, record_cmd=True)
 
+    def step_launches(self, build: str = "plain") -> tuple:
+        """The recorded launches of one primitive step as the build ``build`` of
+        :data:`~.kernels.CUDA_VARIANTS` (any device; ``plain`` is the CPU's and the default)."""
+        dims = {"fields": self.num_fields, "robots": self.num_robots}
+        return tuple(self._record(k, dims[per], [self._p, self._s]) for k, per in self._k.cuda_step_kernels(build))
+
     def _rebuild(self) -> None:
         self._p = self.model.params(noisy=self._noisy, seed=self._seed, id_offset=self._id_offset)
         F, N, v = self.num_fields, self.num_robots, self._views
-        step_k = self._k.step_kernel
-        if self.device.type == "cuda":
-            step_k = self._k.cuda_step_kernel(os.environ.get(CUDA_KERNEL_ENV, "plain"))
-        self._step_cmd = self._record(step_k, F, [self._p, self._s])
+        build = os.environ.get(CUDA_KERNEL_ENV, "plain") if self.device.type == "cuda" else "plain"
+        self._step_cmds = self.step_launches(build)
         self._act_cmd = self._record(self._kb.behaviour_kernel, N, [self._p, self._bp, self._s, v["beh"]])
         self._beh_k = self.config.behaviour_max_steps
         self._beh_cmd = self._record(
@@ -233,7 +237,8 @@ class SoccerSim:
                 self.state.head_cmd.fill_(head)
             else:
                 self.state.head_cmd.copy_(head)
-        self._step_cmd.launch(stream=self._stream)
+        for cmd in self._step_cmds:
+            cmd.launch(stream=self._stream)
 
     def act(self, behaviour: torch.Tensor) -> None:
         """Write the scripted behaviours' commands for the current local map into the control

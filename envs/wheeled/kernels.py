@@ -182,7 +182,9 @@ DISC = 0
 RECT = 1
 
 
-VARIANTS = ("plain", "unroll", "rcp", "fast", "baked", "baked_rcp", "rays", "rays_rcp", "rays4", "rays4_rcp")
+VARIANTS = (
+    "plain", "unroll", "rcp", "fast", "baked", "baked_rcp", "rays", "rays_rcp", "rays4", "rays4_rcp", "split", "split_rcp"
+)
 """Builds of the step kernel (the same physics). ``plain``: the CPU build (ray loops kept as
 loops over per-thread arrays, which the C++ compiler vectorises; exact divisions). For CUDA, where
 such arrays live in slow local memory: ``unroll`` unrolls the ray loops (up to 64 trips) and reads
@@ -198,7 +200,11 @@ running minimum over the walls in a register and folds it into its sensor's read
 per-ray array is kept (in local memory on a GPU, 0.9 kB a thread for P4); the same arithmetic
 per ray-wall test, so ``rays`` equals ``plain`` bit for bit; ``rays_rcp`` adds the reciprocal.
 ``rays4`` / ``rays4_rcp`` take four rays at a time (clusters are padded to multiples of four):
-one wall load and transform serve four independent minima.
+one wall load and transform serve four independent minima. ``split`` / ``split_rcp`` take the
+range sensors out of this kernel: it moves the robot, lists the near walls and reads the beacon,
+and :mod:`.kernels_rays` adds two launches, one thread per robot and group of four rays (the
+rays of up to four whole sensors) for the readings, then one thread per robot for their noise
+(``split`` equals ``plain`` bit for bit on the CPU).
 
 A build may be suffixed ``/B`` or ``/BxK`` (e.g. ``baked/128x4``): CUDA blocks of B threads and
 ``__launch_bounds__(B, K)``, which caps the registers so that K blocks fit on a multiprocessor
@@ -252,10 +258,15 @@ def step_kernel(
     baked = name.startswith("baked")
     rays_outer = name.startswith("rays")
     rays4 = name.startswith("rays4")
-    ray_test = ray_hit_rcp if name in ("rcp", "fast", "baked_rcp", "rays_rcp", "rays4_rcp") else ray_hit
+    split = name.startswith("split")
+    ray_test = ray_hit_rcp if name in ("rcp", "fast", "baked_rcp", "rays_rcp", "rays4_rcp", "split_rcp") else ray_hit
     options = {"max_unroll": 1}
     if name != "plain":
         options = {"max_unroll": 64, "fast_math": name == "fast"}
+    if rays_outer or split:
+        # the ray loop stays a loop (unrolled, P4's 57 groups of four rays made 198 kB of
+        # code, more than a multiprocessor's instruction cache); the four rays of a group unroll
+        options["max_unroll"] = 4
     kernel_kw = {}
     if block is not None:
         options["block_dim"] = block
@@ -439,7 +450,17 @@ def step_kernel(
         # ---- 3: sensing at the new pose (in the body frame, where the ray table lives) ----
         c = wp.cos(th)
         s = wp.sin(th)
-        if wp.static(baked):
+        if wp.static(split):
+            # the readings are the next two launches' (kernels_rays); here only the near list
+            nbits = wp.int64(0)
+            for k in range(nw):
+                gap = aabb_gap(x, y, maps.walls[m, k])
+                nbits = nbits | wp.where(
+                    (gap <= robot.near_r) and (k < 64), wp.int64(1) << wp.int64(k), wp.int64(0)
+                )
+            state.near[i] = nbits
+            state.near_at[i] = wp.vec3(x, y, float(m))
+        elif wp.static(baked):
             # one running minimum per sensor, over the rays compiled into the kernel
             sb = vec_s()
             for j in range(S):

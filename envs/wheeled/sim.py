@@ -35,7 +35,8 @@ from collections.abc import Callable, Sequence
 import torch
 import warp as wp
 
-from .kernels import bake_table, reset_kernel, step_kernel
+from .kernels import bake_table, parse_variant, reset_kernel, step_kernel
+from .kernels_rays import noise_kernel, ray_groups, rays_kernel
 from .maps import Map
 from .model import Control, Model, State, _as_index, make_state
 from .presets import preset as get_preset
@@ -108,26 +109,50 @@ def cuda_variant(model: Model) -> str:
     return "baked_rcp/128x4" if real <= BAKED_MAX_RAYS else "rays4_rcp/64x8"
 
 
-def _kernel(model: Model):
-    """The step kernel for this model's footprint, rays and device (see :func:`step_kernel`);
-    on CUDA built once per model and build (no host sync, no table hashing per step)."""
+def _variant(model: Model) -> str:
+    """The step build this model runs: ``plain`` on the CPU, :func:`cuda_variant` on CUDA
+    (looked up once per model and setting of :data:`CUDA_KERNEL_ENV`: no host sync per step)."""
     if model.device.type != "cuda":
+        return "plain"
+    built = _cuda_kernels.setdefault(model, {})
+    key = ("variant", os.environ.get(CUDA_KERNEL_ENV))
+    if key not in built:
+        built[key] = cuda_variant(model)
+    return built[key]
+
+
+def _kernel(model: Model):
+    """The step kernel for this model's footprint, rays and build (see :func:`step_kernel`);
+    built once per model and build (no table hashing per step)."""
+    variant = _variant(model)
+    if variant == "plain":
         return step_kernel(model.robot.footprint, model.clusters)
-    env = os.environ.get(CUDA_KERNEL_ENV)
-    built = _cuda_kernels.get(model)
-    if built is None:
-        built = _cuda_kernels[model] = {}
-    kernel = built.get(env)
+    built = _cuda_kernels.setdefault(model, {})
+    kernel = built.get(variant)
     if kernel is None:
-        variant = cuda_variant(model)
         table = None
         if variant.startswith("baked"):
             S = model.num_sensors
             table = bake_table(
                 model.rays.cpu(), model.ray_sensor.cpu(), model.ray_range.cpu(), model.sensor_par[:S, 0].cpu()
             )
-        kernel = built[env] = step_kernel(model.robot.footprint, model.clusters, variant, table)
+        kernel = built[variant] = step_kernel(model.robot.footprint, model.clusters, variant, table)
     return kernel
+
+
+def _split_sensing(model: Model):
+    """For a ``split*`` build: the readings kernel, the noise kernel and the ray groups as Warp
+    arrays (see :mod:`~.kernels_rays`), built once per model; else None."""
+    name, block, blocks = parse_variant(_variant(model))
+    if not name.startswith("split"):
+        return None
+    built = _cuda_kernels.setdefault(model, {})
+    key = ("split", name, block, blocks)
+    if key not in built:
+        rays, sensors = ray_groups(model.ray_sensor.cpu(), model.num_sensors)
+        groups = tuple(wp.from_torch(t.to(model.device), dtype=wp.vec4i) for t in (rays, sensors))
+        built[key] = (rays_kernel(name == "split_rcp", block, blocks), noise_kernel, groups)
+    return built[key]
 
 
 def _active(state: State, mask) -> tuple[str, wp.array]:
@@ -155,12 +180,13 @@ def _record(
     active_wp,
     dt: float,
     do_move: int,
-):
-    """The step kernel's launch with these arrays and scalars, recorded once and cached."""
+) -> tuple:
+    """The step's launches with these arrays and scalars, recorded once and cached: the step
+    kernel, and for a ``split*`` build the readings and their noise (:mod:`~.kernels_rays`)."""
     kernel = _kernel(model)
     key = (id(model), id(kernel), control_key, active_key, float(dt), do_move, model.noise, model.cull)
-    cmd = state._launches.get(key)
-    if cmd is None:
+    cmds = state._launches.get(key)
+    if cmds is None:
         inputs = [
             model._wp_maps,
             model._wp_robot,
@@ -183,8 +209,32 @@ def _record(
             block_dim=kernel.module.options.get("block_dim", 256),
             record_cmd=True,
         )
-        state._launches[key] = cmd
-    return cmd
+        cmds = (cmd,)
+        split = _split_sensing(model)
+        if split is not None:
+            rays_k, noise_k, (g_rays, g_sensors) = split
+            cmds += (
+                wp.launch(
+                    rays_k,
+                    dim=(model.num_robots, g_rays.shape[0]),
+                    inputs=[model._wp_maps, model._wp_sensors, state._wp_state, active_wp, g_rays, g_sensors],
+                    device=model.wp_device,
+                    block_dim=rays_k.module.options.get("block_dim", 256),
+                    record_cmd=True,
+                ),
+            )
+            if model.noise:
+                cmds += (
+                    wp.launch(
+                        noise_k,
+                        dim=model.num_robots,
+                        inputs=[model._wp_sensors, state._wp_state, active_wp, int(do_move), model._wp_ntab],
+                        device=model.wp_device,
+                        record_cmd=True,
+                    ),
+                )
+        state._launches[key] = cmds
+    return cmds
 
 
 def _launch(
@@ -197,10 +247,10 @@ def _launch(
     dt: float,
     do_move: int,
 ):
-    """Run the step kernel (see :func:`_record`) on torch's current stream."""
-    _record(model, state, control_wp, control_key, active_key, active_wp, dt, do_move).launch(
-        stream=_stream(model)
-    )
+    """Run the step's launches (see :func:`_record`) on torch's current stream."""
+    stream = _stream(model)
+    for cmd in _record(model, state, control_wp, control_key, active_key, active_wp, dt, do_move):
+        cmd.launch(stream=stream)
 
 
 def _check(model: Model, state: State) -> None:
@@ -449,17 +499,18 @@ def capture_steps(
                 step(model, state, control, dt)
 
         return run_cpu
-    kernel = _kernel(model)
-    wp.load_module(kernel.module, device=model.wp_device)  # compile before capturing
     dt = model.dt if dt is None else dt
     akey, awp = _active(state, None)
-    cmd = _record(model, state, control._wp, id(control), akey, awp, dt, 1)
+    cmds = _record(model, state, control._wp, id(control), akey, awp, dt, 1)
+    for cmd in cmds:
+        wp.load_module(cmd.kernel.module, device=model.wp_device)  # compile before capturing
     # capture on a stream of our own (torch's default stream may be the legacy one, which
     # cannot capture); replays are ordered after, and before, torch's current stream
     own = wp.Stream(model.wp_device)
     with wp.ScopedCapture(device=model.wp_device, stream=own) as cap:
         for _ in range(steps):
-            cmd.launch(stream=own)
+            for cmd in cmds:
+                cmd.launch(stream=own)
     graph = cap.graph
 
     def run_graph():

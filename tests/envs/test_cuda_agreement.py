@@ -18,7 +18,8 @@ from fuzzyrl.envs.legged import SoccerSim, p0_config
 from fuzzyrl.envs.legged import kernels as legged_kernels
 from fuzzyrl.envs.legged.sim import CUDA_KERNEL_ENV as SOCCER_ENV
 from fuzzyrl.envs.wheeled import WheeledSim
-from fuzzyrl.envs.wheeled.kernels import VARIANTS, bake_table, step_kernel
+from fuzzyrl.envs.wheeled.kernels import VARIANTS, step_kernel
+from fuzzyrl.envs.wheeled.kernels_rays import ray_groups
 
 FIELDS = ("pose", "ranges_buffer", "beacon", "bumper", "escaped", "collisions", "episode")
 
@@ -27,17 +28,7 @@ def _fleet(preset: str, m: str, n: int, steps: int, device: str, variant: str | 
     """Drive ``n`` robots with deterministic wheel commands, resetting those that bump or escape."""
     if variant is not None:
         if device == "cpu":  # force this build on the CPU
-
-            def kernel(model):
-                table = None
-                if variant.startswith("baked"):
-                    S = model.num_sensors
-                    table = bake_table(
-                        model.rays, model.ray_sensor, model.ray_range, model.sensor_par[:S, 0]
-                    )
-                return step_kernel(model.robot.footprint, model.clusters, variant, table)
-
-            monkeypatch.setattr(wsim, "_kernel", kernel)
+            monkeypatch.setattr(wsim, "_variant", lambda model: variant)
         else:
             monkeypatch.setenv(wsim.CUDA_KERNEL_ENV, variant)
     sim = WheeledSim(m, n, preset=preset, seed=7, device=device)
@@ -68,16 +59,16 @@ CASES = [("p1", "p1_complex"), ("p4", "p4_room")]
 
 @pytest.mark.parametrize("preset,m", CASES)
 def test_wheeled_builds_agree_on_cpu(preset, m, monkeypatch):
-    """On the CPU, ``unroll``, ``baked``, ``rays`` and ``rays4`` are bit-identical to ``plain`` (the same
+    """On the CPU, ``unroll``, ``baked``, ``rays``, ``rays4`` and ``split`` are bit-identical to ``plain`` (the same
     arithmetic; a minimum per sensor equals the minimum over its rays, in any order);
     ``baked_rcp``, ``rays_rcp`` and ``fast`` agree within float rounding (checked here for
     ``baked_rcp`` and ``rays_rcp``; ``fast`` on CUDA below)."""
     ref = _fleet(preset, m, 128, 30, "cpu", "plain", monkeypatch)
     # each build is a fresh compile (~10 s cold on CI): P4's rectangle gets the baked one only
-    for exact in ("unroll", "baked", "rays", "rays4") if preset == "p1" else ("baked", "rays", "rays4"):
+    for exact in ("unroll", "baked", "rays", "rays4", "split") if preset == "p1" else ("baked", "rays", "rays4", "split"):
         got = _fleet(preset, m, 128, 30, "cpu", exact, monkeypatch)
         assert all(torch.equal(ref[f], got[f]) for f in FIELDS), exact
-    for close in ("baked_rcp",) if preset == "p1" else ("rays_rcp",):
+    for close in ("baked_rcp",) if preset == "p1" else ("rays_rcp", "split_rcp"):
         diverged, worst = _compare(ref, _fleet(preset, m, 128, 30, "cpu", close, monkeypatch))
         assert diverged <= 0.02, close
         assert worst["pose"] <= 1e-4 and worst["beacon"] <= 1e-4, (close, worst)
@@ -97,7 +88,31 @@ def test_variant_names_are_checked():
         step_kernel("disc", ((0, 6),), "rays4")
 
 
-CUDA_BUILDS = [*VARIANTS, "baked/128x4", "baked_rcp/128x4", "rcp/128x4", "rays_rcp/128x4", "rays_rcp/64x8", "rays4_rcp/64x8"]
+def test_ray_groups_hold_whole_sensors():
+    """Every sensor's rays sit in neighbouring slots of one group; unused slots are marked."""
+    rs = torch.tensor([2, 2, 2, -1, 0, 1, 3, 3, 3, 4, -1, -1, 5, 5])
+    rays, sensors = ray_groups(rs, 6)
+    seen = {}
+    for g in range(rays.shape[0]):
+        for q in range(4):
+            j = int(sensors[g, q])
+            if j >= 0:
+                assert int(rs[int(rays[g, q])]) == j
+                seen.setdefault(j, []).append((g, q))
+    assert sorted(seen) == list(range(6))
+    for j, slots in seen.items():
+        assert len({g for g, _ in slots}) == 1, j  # one group
+        qs = sorted(q for _, q in slots)
+        assert qs == list(range(qs[0], qs[0] + len(qs))), j  # neighbouring slots
+        assert len(slots) == int((rs == j).sum())
+    assert rays.shape[0] == 3  # 3 + 3 + 2 + 1 + 1 + 1 rays in groups of at most 4
+    with pytest.raises(ValueError, match="sensor 1 has 0"):
+        ray_groups(torch.tensor([0, 2]), 3)
+    with pytest.raises(ValueError, match="sensor 0 has 5"):
+        ray_groups(torch.zeros(5, dtype=torch.long), 1)
+
+
+CUDA_BUILDS = [*VARIANTS, "baked/128x4", "baked_rcp/128x4", "rcp/128x4", "rays_rcp/128x4", "rays_rcp/64x8", "rays4_rcp/64x8", "split_rcp/128x4"]
 
 
 @pytest.mark.gpu
@@ -136,9 +151,7 @@ def _soccer(device: str, variant: str, steps: int, monkeypatch):
     """256 fields of P0 soccer under the same random walking commands."""
     if device == "cpu":
         sim = SoccerSim(p0_config(), num_fields=256)
-        sim._step_cmd = sim._record(
-            legged_kernels.cuda_step_kernel(variant), sim.num_fields, [sim._p, sim._s]
-        )
+        sim._step_cmds = sim.step_launches(variant)
     else:
         monkeypatch.setenv(SOCCER_ENV, variant)
         sim = SoccerSim(p0_config(), num_fields=256, device=device)
@@ -159,8 +172,28 @@ def test_soccer_builds_agree_on_cpu(variant, monkeypatch):
     assert float(close[0].float().mean()) >= 0.98 and float(close[1].float().mean()) >= 0.95
 
 
+@pytest.mark.parametrize("robots_per_field", [1, 2])
+def test_soccer_split_equals_plain_on_cpu(robots_per_field):
+    """The ``split`` step (walk, contacts, sense as three launches) is the ``plain`` step's
+    functions in the same order, so on the CPU every state tensor is equal after 60 noisy steps."""
+    from dataclasses import replace
+
+    states = []
+    for build in ("plain", "split"):
+        sim = SoccerSim(replace(p0_config(), robots_per_field=robots_per_field), num_fields=64)
+        sim._step_cmds = sim.step_launches(build)
+        sim.reset(start="random")
+        g = torch.Generator().manual_seed(0)
+        for _ in range(60):
+            sim.step(torch.randint(0, 18, (sim.num_robots,), generator=g))
+        states.append({k: v.clone() for k, v in vars(sim.state).items() if isinstance(v, torch.Tensor)})
+    assert len(states[0]) > 20 and float(states[0]["pose"].abs().sum()) > 0
+    for k, v in states[0].items():
+        assert torch.equal(v, states[1][k]), k
+
+
 @pytest.mark.gpu
-@pytest.mark.parametrize("variant", [*legged_kernels.CUDA_VARIANTS, "plain/128x4"])
+@pytest.mark.parametrize("variant", [*legged_kernels.CUDA_VARIANTS, "plain/128x4", "split/128x4"])
 def test_soccer_cuda_agrees_with_cpu(variant, monkeypatch):
     ref = _soccer("cpu", "plain", 20, monkeypatch)
     got = _soccer("cuda", variant, 20, monkeypatch)
