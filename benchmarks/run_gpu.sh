@@ -5,7 +5,8 @@
 # Writes one JSON per benchmark, gpu.txt and errors.log into $OUT (default ./gpu_out).
 # The wheeled and soccer steps are timed for several CUDA builds in one run (--cuda-kernels, see
 # envs/wheeled/kernels.py VARIANTS and envs/legged/kernels.py CUDA_VARIANTS): "plain" is the CPU
-# build, the baseline. Results of 2026-12-21: benchmarks/results/gpu_2026-12-21.md. Run the
+# build, the baseline. Results: benchmarks/results/gpu_2026-12-2*.md. Registers, local memory and
+# code size of the builds need no card: python benchmarks/cuda_resources.py. Run the
 # pytest from outside the checkout (cd /tmp) if the checkout's fuzzyrl/ shadows the install.
 set -u
 OUT=${OUT:-gpu_out}
@@ -23,10 +24,13 @@ run wheeled_check 90 python3 benchmarks/wheeled_gpu_check.py
 run cuda_agreement 300 python3 -m pytest -q -p no:cacheprovider -m gpu "$PWD/tests/envs/test_cuda_agreement.py"
 run wheeled_gpu 200 python3 benchmarks/wheeled_step.py --device cuda --sizes 65536,1048576,16777216 --peers warp --cuda-kernels plain,unroll/128x4,baked/128x4,baked_rcp/128x4 --json
 run wheeled_torch 60 python3 benchmarks/wheeled_step.py --device cuda --sizes 4096,16384 --peers warp,torch --json
-run wheeled_p4 150 python3 benchmarks/wheeled_step.py --device cuda --preset p4 --sizes 65536,1048576 --peers warp --cuda-kernels plain,rcp/128x4,fast/128x4 --json
+run wheeled_p4 200 python3 benchmarks/wheeled_step.py --device cuda --preset p4 --sizes 65536,1048576 --peers warp --cuda-kernels rcp/128x4,rays4_rcp/64x8,split_rcp,split_rcp/128x4 --json
+# where a split step's time goes (each launch alone, as a graph), P4 and soccer
+run phases_p4 200 python3 benchmarks/step_phases.py --sim wheeled --preset p4 --n 1048576 --builds rays4_rcp/64x8,split_rcp,split_rcp/128x4 --json
+run phases_soccer 240 python3 benchmarks/step_phases.py --sim soccer --n 4194304 --builds plain,split,split/128x4 --json
 run wheeled_rollout 120 python3 benchmarks/wheeled_step.py --device cuda --sizes 4096,65536,1048576 --peers warp,torchrl --json
 # soccer: compiling each CUDA build of the big step takes tens of seconds; 16.8 M fields need ~2 min
-run soccer_gpu 300 python3 benchmarks/soccer_step.py --device cuda --sizes 4194304,16777216 --impls warp --cuda-kernels plain,plain/128x4,unroll/128x4 --budget 1.0 --repeats 2 --warmup 20 --json
+run soccer_gpu 300 python3 benchmarks/soccer_step.py --device cuda --sizes 4194304,16777216 --impls warp --cuda-kernels plain,plain/128x4,split,split/128x4 --budget 1.0 --repeats 2 --warmup 20 --json
 run soccer_rollout 150 python3 benchmarks/soccer_step.py --device cuda --sizes 4096,65536,1048576 --impls rollout --budget 1.0 --repeats 2 --json
 run fuzzy_gpu 120 python3 benchmarks/fuzzy_inference.py --device cuda --json
 run p1_learner 120 python3 benchmarks/p1_learning.py --device cuda --sizes 1024,16384 --steps 100 --json

@@ -160,6 +160,7 @@ def main() -> None:
         "cpu": platform.processor() or platform.machine(),
         "torch_threads": torch.get_num_threads(),
         "noise": not args.no_noise,
+        "thp_mem_alloc": os.environ.get("THP_MEM_ALLOC_ENABLE", "0"),  # huge pages (see fuzzyrl.cli)
         "loadavg": os.getloadavg(),
         "date": time.strftime("%Y-%m-%d %H:%M"),
         "rows": rows,
@@ -168,7 +169,7 @@ def main() -> None:
         print(json.dumps(info))
         return
     print(f"soccer_step on {info['device']} ({info['cpu']}), torch threads {info['torch_threads']}, noise {info['noise']}, "
-          f"load average {' '.join(f'{x:.2f}' for x in info['loadavg'])}")
+          f"THP_MEM_ALLOC_ENABLE={info['thp_mem_alloc']}, load average {' '.join(f'{x:.2f}' for x in info['loadavg'])}")
     print("robot-steps/s in millions, wall clock (process CPU time in brackets)")
     head = (f"{'N':>9} {'warp':>16} {'torch':>16} {'numpy':>16} {'envstep':>16} {'rollout':>16} "
             f"{'warp/torch':>10} {'warp/numpy':>10} {'envstep/warp':>12} {'rollout/warp':>12}")

@@ -98,8 +98,9 @@ def main() -> None:
         row["step_us"] = t * 1e6
         row["robot_steps_per_s"] = n / t
         rows.append(row)
-        parts = ", ".join(f"{x['kernel'][:40]} {x['us']:.0f} us" for x in row["launches"])
-        print(f"{args.sim} {build} n={n}: step {t * 1e6:.0f} us = {n / t:.3g} robot-steps/s ({parts})", flush=True)
+        if not args.json:
+            parts = ", ".join(f"{x['kernel'][:40]} {x['us']:.0f} us" for x in row["launches"])
+            print(f"{args.sim} {build} n={n}: step {t * 1e6:.0f} us = {n / t:.3g} robot-steps/s ({parts})", flush=True)
     if args.json:
         print(json.dumps({"device": torch.cuda.get_device_name(0), "rows": rows}))
 

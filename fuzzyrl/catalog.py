@@ -46,6 +46,8 @@ BENCHMARKS = {
     "ppo": "ppo_compare.py",
     "p3_fig4": "p3_walk_fig4.py",
     "p1_arms": "p1_arms.py",
+    "cuda_resources": "cuda_resources.py",
+    "step_phases": "step_phases.py",
 }
 """benchmark name -> script in ``benchmarks/``"""
 

@@ -586,6 +586,10 @@ def _user_errors() -> tuple[type[BaseException], ...]:
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; a user error prints one line to stderr and exits with status 2."""
     os.environ.setdefault("PYTHONUNBUFFERED", "1")
+    # large CPU tensors on transparent huge pages (torch reads this at its first allocation, so
+    # it counts only before torch is imported): a 100-step rollout of 65 536 soccer robots
+    # (2.6 GB kept) ran 1.4x faster with it on one core (BENCHMARKS.md, "Legged soccer")
+    os.environ.setdefault("THP_MEM_ALLOC_ENABLE", "1")
     parser = build_parser()
     args, extra = parser.parse_known_args(argv)
     if extra and args.command == "sweep" and all("=" in e and not e.startswith("-") for e in extra):
