@@ -65,6 +65,7 @@ from .kernels_geometry import (
     box_gap,
     capsule_toi,
     far_from,
+    four_rays,
     ray_hit,
     ray_hit_rcp,
     rect_rotate_phase,
@@ -212,6 +213,19 @@ A build may be suffixed ``/B`` or ``/BxK`` (e.g. ``baked/128x4``): CUDA blocks o
 """
 
 
+@wp.func
+def range_noise(i: int, rng: wp.uint32, sensors: SensorParams, state: StateArrays, ntab: wp.array(dtype=wp.float32)):
+    """Robot i's readings (``state.ranges[i]``, m) plus keyed Gaussian noise, clipped to
+    ``[0, max range]``; a reading at its max range (nothing seen) stays. One draw of ``rng`` per
+    sensor, in sensor order."""
+    for j in range(sensors.count):
+        sp = sensors.par[j]
+        val = state.ranges[i, j]
+        nz = table_normal(wp.randf(rng), ntab)
+        noisy = wp.clamp(val + (sp[1] + sp[2] * val) * nz, 0.0, sp[0])
+        state.ranges[i, j] = wp.where(val < sp[0], noisy, val)
+
+
 def parse_variant(variant: str) -> tuple[str, int | None, int | None]:
     """``"baked/128x4"`` -> ``("baked", 128, 4)``; ``"fast"`` -> ``("fast", None, None)``."""
     name, _, bounds = variant.partition("/")
@@ -260,6 +274,7 @@ def step_kernel(
     rays4 = name.startswith("rays4")
     split = name.startswith("split")
     ray_test = ray_hit_rcp if name in ("rcp", "fast", "baked_rcp", "rays_rcp", "rays4_rcp", "split_rcp") else ray_hit
+    test4 = four_rays(ray_test)
     options = {"max_unroll": 1}
     if name != "plain":
         options = {"max_unroll": 64, "fast_math": name == "fast"}
@@ -597,12 +612,7 @@ def step_kernel(
                                 if aabb_gap(x, y, sg) > sensors.reach:
                                     continue
                             wb = body_frame(sg, x, y, c, s)
-                            ex = wb[2] - wb[0]
-                            ey = wb[3] - wb[1]
-                            ba = wp.static(ray_test)(ba, wb[0] - ra[0], wb[1] - ra[1], ex, ey, ra[2], ra[3])
-                            bb = wp.static(ray_test)(bb, wb[0] - rb[0], wb[1] - rb[1], ex, ey, rb[2], rb[3])
-                            bc = wp.static(ray_test)(bc, wb[0] - rc[0], wb[1] - rc[1], ex, ey, rc[2], rc[3])
-                            bd = wp.static(ray_test)(bd, wb[0] - rd[0], wb[1] - rd[1], ex, ey, rd[2], rd[3])
+                            ba, bb, bc, bd = wp.static(test4)(wb, ra, rb, rc, rd, ba, bb, bc, bd)
                         for q in range(4):
                             j = sensors.ray_sensor[r + q]
                             if j >= 0:
@@ -721,13 +731,7 @@ def step_kernel(
                     if j >= 0:
                         state.ranges[i, j] = wp.min(state.ranges[i, j], best[r])
             if noise_on != 0:
-                st2 = noise_state(sd, rid, tk, wp.where(do_move != 0, _S_SENSE, _S_SENSE_RESET))
-                for j in range(sensors.count):
-                    sp = sensors.par[j]
-                    val = state.ranges[i, j]
-                    nz = table_normal(wp.randf(st2), ntab)
-                    noisy = wp.clamp(val + (sp[1] + sp[2] * val) * nz, 0.0, sp[0])
-                    state.ranges[i, j] = wp.where(val < sp[0], noisy, val)
+                range_noise(i, noise_state(sd, rid, tk, wp.where(do_move != 0, _S_SENSE, _S_SENSE_RESET)), sensors, state, ntab)
         if sensors.beacon_on != 0:
             gl2 = maps.goals[m]
             gx = gl2[0] - x

@@ -14,6 +14,7 @@ Lengths in metres, angles in radians; segments are ``wp.vec4`` ``(x0, y0, x1, y1
 
 from __future__ import annotations
 
+import functools
 import math
 
 import warp as wp
@@ -275,6 +276,30 @@ def ray_hit_rcp(
     u = (hx * dy - hy * dx) * inv
     ok = (t >= 0.0) and (u >= 0.0) and (u <= 1.0)
     return wp.where(ok, wp.min(best, t), best)
+
+
+@functools.cache
+def four_rays(ray_test):
+    """A Warp function testing one wall against four rays with ``ray_test`` (:func:`ray_hit` or
+    :func:`ray_hit_rcp`): ``(wb, ra, rb, rc, rd, ba, bb, bc, bd) -> (ba, bb, bc, bd)``, where ``wb``
+    is the wall in the body frame (:func:`body_frame`), ``ra..rd`` the rays (origin x, y and unit
+    direction, the ray table's rows) and ``ba..bd`` their running minima (m). One wall load and
+    transform serve four independent minima (the ``rays4`` and ``split`` sensing loops)."""
+
+    @wp.func
+    def test4(
+        wb: wp.vec4, ra: wp.vec4, rb: wp.vec4, rc: wp.vec4, rd: wp.vec4, ba: float, bb: float, bc: float, bd: float
+    ):
+        ex = wb[2] - wb[0]
+        ey = wb[3] - wb[1]
+        return (
+            wp.static(ray_test)(ba, wb[0] - ra[0], wb[1] - ra[1], ex, ey, ra[2], ra[3]),
+            wp.static(ray_test)(bb, wb[0] - rb[0], wb[1] - rb[1], ex, ey, rb[2], rb[3]),
+            wp.static(ray_test)(bc, wb[0] - rc[0], wb[1] - rc[1], ex, ey, rc[2], rc[3]),
+            wp.static(ray_test)(bd, wb[0] - rd[0], wb[1] - rd[1], ex, ey, rd[2], rd[3]),
+        )
+
+    return test4
 
 
 # ---- the rectangle's turn against every wall of a map --------------------------------------

@@ -29,9 +29,8 @@ import torch
 import warp as wp
 
 from ..noise import noise_state
-from .kernels import _S_SENSE, _S_SENSE_RESET, MapArrays, SensorParams, StateArrays
-from .kernels_geometry import aabb_gap, body_frame, ray_hit, ray_hit_rcp
-from .kernels_tables import table_normal
+from .kernels import _S_SENSE, _S_SENSE_RESET, MapArrays, SensorParams, StateArrays, range_noise
+from .kernels_geometry import aabb_gap, body_frame, four_rays, ray_hit, ray_hit_rcp
 
 __all__ = ["ray_groups", "rays_kernel", "noise_kernel", "GROUP"]
 
@@ -95,7 +94,7 @@ def rays_kernel(rcp: bool = False, block: int | None = None, blocks: int | None 
     (``[N]`` bool), ``group_rays`` and ``group_sensors`` (``[G]`` vec4i, :func:`ray_groups`).
     Writes ``state.ranges[i, j]`` (m, before noise) for every sensor j of robot i's groups.
     """
-    ray_test = ray_hit_rcp if rcp else ray_hit
+    test4 = four_rays(ray_hit_rcp if rcp else ray_hit)
     options = {"max_unroll": 4, "enable_backward": False}
     kw = {}
     if block is not None:
@@ -134,13 +133,7 @@ def rays_kernel(rcp: bool = False, block: int | None = None, blocks: int | None 
             sg = maps.walls[m, k]
             if aabb_gap(x, y, sg) > sensors.reach:
                 continue
-            wb = body_frame(sg, x, y, c, s)
-            ex = wb[2] - wb[0]
-            ey = wb[3] - wb[1]
-            ba = wp.static(ray_test)(ba, wb[0] - ra[0], wb[1] - ra[1], ex, ey, ra[2], ra[3])
-            bb = wp.static(ray_test)(bb, wb[0] - rb[0], wb[1] - rb[1], ex, ey, rb[2], rb[3])
-            bc = wp.static(ray_test)(bc, wb[0] - rc[0], wb[1] - rc[1], ex, ey, rc[2], rc[3])
-            bd = wp.static(ray_test)(bd, wb[0] - rd[0], wb[1] - rd[1], ex, ey, rd[2], rd[3])
+            ba, bb, bc, bd = wp.static(test4)(body_frame(sg, x, y, c, s), ra, rb, rc, rd, ba, bb, bc, bd)
         # a sensor's rays are neighbouring slots: fold each run, write it at its last slot
         js = group_sensors[g]
         vb = wp.where(js[1] == js[0], wp.min(ba, bb), bb)
@@ -173,10 +166,5 @@ def noise_kernel(
     if not active[i]:
         return
     tk = state.tick[i] - wp.where(do_move != 0, 1, 0)
-    st2 = noise_state(state.seed[i], state.robot_id[i], tk, wp.where(do_move != 0, _S_SENSE, _S_SENSE_RESET))
-    for j in range(sensors.count):
-        sp = sensors.par[j]
-        val = state.ranges[i, j]
-        nz = table_normal(wp.randf(st2), ntab)
-        noisy = wp.clamp(val + (sp[1] + sp[2] * val) * nz, 0.0, sp[0])
-        state.ranges[i, j] = wp.where(val < sp[0], noisy, val)
+    stream = wp.where(do_move != 0, _S_SENSE, _S_SENSE_RESET)
+    range_noise(i, noise_state(state.seed[i], state.robot_id[i], tk, stream), sensors, state, ntab)

@@ -100,7 +100,8 @@ def cuda_variant(model: Model) -> str:
     ``rays/128x4`` 6.88e7 (bit-exact), ``rays_rcp/64x8`` 7.34e7, and in a later run ``rays4/64x8``
     9.04e7 (bit-exact), ``rays4_rcp/64x8`` 9.30e7 (``rcp/128x4`` 3.43e7 and ``rays_rcp/64x8``
     7.37e7 in that run); H200, 2026-12-21: ``fast/128x4`` 5.8e7 with fast math, where a grazing
-    beam can flip between hit and miss against the CPU.
+    beam can flip between hit and miss against the CPU. The ``split*`` builds (readings a thread
+    per robot and four rays, :mod:`~.kernels_rays`) are not timed on a card yet, so not a default.
     """
     env = os.environ.get(CUDA_KERNEL_ENV)
     if env:
