@@ -12,7 +12,8 @@
 * ``DONE``  -- escaped (reached the goal or left the maze).
 
 Where P1 leaves a choice or our first reading of it strayed (issue #15), :class:`FCSParams` has
-a switch, its default the reading measured best (``benchmarks/results/p1_2026-12-21.md``):
+a switch, its default the reading measured best (``benchmarks/results/p1_2026-12-21.md``, and
+for ``side_default`` the 30-seed FB/SB sweep of ``benchmarks/results/p1_fbsb_2026-12-22.md``):
 ``side_default`` (what L1, L2 are), ``ltm_store_changed`` / ``ltm_slots`` (what a chunk holds),
 ``wrong_turn`` (offspring against the sensor-narrowed direction), ``solve_clear`` (when eq 10's
 distance ends a situation) and ``give_up_after`` (a situation nothing solves).
