@@ -31,7 +31,7 @@ def _graph_time(launches, stream, reps: int, graph_steps: int) -> float:
                 cmd.launch(stream=stream)
     wp.capture_launch(cap.graph, stream=stream)
     wp.synchronize_device(stream.device)
-    start, end = wp.Event(enable_timing=True), wp.Event(enable_timing=True)
+    start, end = wp.Event(stream.device, enable_timing=True), wp.Event(stream.device, enable_timing=True)
     best = float("inf")
     for _ in range(3):
         wp.record_event(start, stream)
