@@ -57,7 +57,12 @@ def test_p1_hflc_actor_rollout_equals_the_controller(env):
     td = env.rollout(15, actor, break_when_any_done=False)
     assert td["action"].shape == (6, 15, 2)
     x = torch.cat([td["sonar"], -td["beacon"][..., :1]], -1)
-    torch.testing.assert_close(td["action"], hflc(x), rtol=0, atol=0)
+    # step by step, as the actor saw them, the controller's outputs bit for bit; all 90 inputs
+    # in one batch may round differently in the last bit (torch's vectorised loops split a
+    # batch by its size: seen on an AVX-512 CPU)
+    per_step = torch.stack([hflc(x[:, t]) for t in range(x.shape[1])], 1)
+    torch.testing.assert_close(td["action"], per_step, rtol=0, atol=0)
+    torch.testing.assert_close(td["action"], hflc(x), rtol=1e-6, atol=1e-7)
 
 
 def test_population_controller_maps_robots_to_members():

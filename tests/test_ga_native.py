@@ -207,11 +207,14 @@ def test_mutation_normals_against_torch_exhaustive(pm):
                                            f(-1.0 + 1e-6), f(1.0 - 1e-6), f(math.sqrt(2.0))) == 0  # fmt: skip
     ulps = (z.view(torch.int32) - ref.view(torch.int32)).abs()
     assert int(ulps.max()) <= 2  # the erfinv's last bit, times sqrt(2) in float
-    assert float((ulps > 0).float().mean()) < 1e-3
     # against the correctly rounded value (torch's float64 erfinv, rounded): the kernel's is it
     exact = (torch.erfinv((u * (2.0 / pm) - 1.0).clamp(-1.0 + 1e-6, 1.0 - 1e-6).double()).float()
              * math.sqrt(2.0))  # fmt: skip
     assert float((z != exact).float().mean()) < 1e-5
+    # so it differs from torch's float erfinv only where that one is not correctly rounded
+    # (which depends on the CPU torch runs on: 0.57 % of these inputs on an AVX-512 Xeon)
+    torch_off = float((ref != exact).float().mean())
+    assert float((ulps > 0).float().mean()) <= torch_off + 1e-3
 
 
 def test_unsupported_returns_notimplemented_before_drawing():
