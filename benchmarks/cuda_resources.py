@@ -1,4 +1,4 @@
-"""Registers, local memory and code size of the simulators' CUDA builds, without a GPU.
+"""Registers, local memory and code size of the CUDA builds (simulators, fuzzy kernel), no GPU.
 
 Warp's bundled NVRTC compiles a module for a CUDA architecture on any machine
 (``wp.compile_aot_module``); the cubin it writes records, per kernel, the registers a thread
@@ -10,6 +10,7 @@ profile on a card is scarce) and what ``ncu`` would report as "registers per thr
 "theoretical occupancy"; speed itself needs the card (``benchmarks/run_gpu.sh``).
 
     python benchmarks/cuda_resources.py                       # every build below, sm_90
+    python benchmarks/cuda_resources.py --only fuzzy          # the fuzzy inference kernel's builds
     python benchmarks/cuda_resources.py --only soccer --json
 """
 
@@ -119,7 +120,22 @@ def wheeled_builds(preset: str, builds):
             yield f"wheeled {preset}", build, "range noise (a thread per robot)", wr.noise_kernel
 
 
+def fuzzy_builds(builds):
+    import sys
+
+    from fuzzyrl.fuzzy.kernel import ControllerKernel
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the benchmark controllers
+    from fuzzy_cases import reference_controller
+
+    for name, variant in (("height", "ts0_prod"), ("coa", "singleton_coa"), ("centroid", "mamdani_centroid")):
+        for build in builds:
+            kernel = ControllerKernel(reference_controller(variant), device="cpu", backend="warp", build=build)
+            yield "fuzzy", build, f"{name} (a thread per sample)", kernel._kernel
+
+
 BUILDS = {
+    "fuzzy": lambda: fuzzy_builds(["generic", "static", "baked"]),
     "soccer": lambda: soccer_builds(["plain", "plain/128x4", "split", "split/128x4"]),
     "p1": lambda: wheeled_builds("p1", ["plain", "baked_rcp/128x4", "split_rcp/128x4"]),
     "p4": lambda: wheeled_builds("p4", ["rcp/128x4", "rays4_rcp/64x8", "split_rcp", "split_rcp/128x4"]),
