@@ -1,8 +1,9 @@
 """The primitive step of the legged soccer simulator: one fused Warp function per field.
 
-This file is :func:`field_step` and its kernel and nothing else: the step is one function on
-purpose (the whole primitive step of a field in one thread and one launch, its values kept in
-registers between the phases below), so it stays together here. Its parts live in sibling
+This file is :func:`field_step`, its three phases (:func:`walk_robot`, :func:`field_contacts`,
+:func:`sense_robot`) and their kernels: the CPU runs the step as one function, the whole primitive
+step of a field in one thread and one launch; CUDA builds may run the phases as three launches
+(``split``, :data:`CUDA_VARIANTS`), which changes no value. Its parts live in sibling
 modules: :mod:`.kernels_structs` (parameter and state structs, module options),
 :mod:`.kernels_maths` (angles, fast atan2/sincos, random numbers, noise streams),
 :mod:`.kernels_collision` (walls, posts, the ball's swept substep) and
@@ -64,7 +65,10 @@ from .kernels_structs import MODULE_OPTIONS, Params, SimState
 
 wp.set_module_options(MODULE_OPTIONS)
 
-__all__ = ["walk_robot", "field_contacts", "sense_robot", "field_step", "step_kernel", "walk_kernel", "contacts_kernel", "sense_kernel", "cuda_step_kernels", "CUDA_VARIANTS", "STEP_PHASES"]
+__all__ = [
+    "walk_robot", "field_contacts", "sense_robot", "field_step", "step_kernel", "walk_kernel",
+    "contacts_kernel", "sense_kernel", "cuda_step_kernels", "CUDA_VARIANTS", "STEP_PHASES",
+]
 
 
 @wp.func
@@ -253,11 +257,12 @@ CUDA_VARIANTS = ("plain", "unroll", "fast", "split")
 registers rather than a GPU thread's local memory); ``fast``: ``unroll`` with CUDA fast math;
 ``split``: the step as three launches, :data:`walk_kernel` (a thread per robot),
 :data:`contacts_kernel` (a thread per field) and :data:`sense_kernel` (a thread per robot): the
-same functions in the same order as ``plain``, in kernels a third of its size that hold fewer
-registers, so more threads hide the memory latency (the phases meet only through the state
-arrays, so splitting changes no value). A build may be suffixed ``/B`` or ``/BxK`` (e.g.
-``plain/128x4``): blocks of B threads and ``__launch_bounds__(B, K)`` (registers capped so that K
-blocks fit on a multiprocessor)."""
+same functions in the same order as ``plain`` (the phases meet only through the state arrays,
+so splitting changes no value), in kernels of 28-59 kB of code against 137 kB; walking holds 94
+registers a thread (25 % occupancy on sm_90), contacts and perception 156 and 199 (12.5 %, as the
+fused step), read offline by ``benchmarks/cuda_resources.py``; not timed on a card yet. A build
+may be suffixed ``/B`` or ``/BxK`` (e.g. ``plain/128x4``): blocks of B threads and
+``__launch_bounds__(B, K)`` (registers capped so that K blocks fit on a multiprocessor)."""
 
 STEP_PHASES = ((walk_kernel, "robots"), (contacts_kernel, "fields"), (sense_kernel, "robots"))
 """The ``split`` step: its kernels in launch order, each with what it has a thread for."""

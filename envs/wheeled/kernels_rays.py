@@ -9,8 +9,8 @@ after the step kernel (which still moves the robot, lists the near walls and rea
    whole ray set of up to four sensors (:func:`ray_groups`, built once per ray table). The thread
    loads each wall of the robot's map once, moves it to the body frame, tests its four rays and
    writes the group's sensors' readings, ``min(max range, min over its rays and the walls)``. The
-   threads of one robot are neighbours, so the pose and the walls are one load per warp and the
-   readings are written in whole lines.
+   threads of one robot are neighbours, so a warp reads the pose and walls of one or two robots
+   and writes their readings close together (the design; not yet timed on a card).
 2. :data:`noise_kernel`, a thread per robot: the keyed range noise. It stays sequential per robot
    because the noise stream is (every sensor's draw is the next state of one RNG chain).
 
