@@ -26,7 +26,7 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor, nn
 
-from fuzzyrl.config import memory_budget
+from fuzzyrl.config import MEMORY_BUDGET_BYTES, memory_budget
 
 from .functional import (
     BACKENDS,
@@ -42,8 +42,9 @@ from .functional import (
 
 __all__ = ["FuzzyART", "MEMORY_BUDGET"]
 
-MEMORY_BUDGET = 16 * 2**30
-"""most bytes of prototypes one :class:`FuzzyART` may allocate (16 GiB, the trainers' budget), unless ``FUZZYRL_MEMORY_BUDGET_GIB`` sets another (:func:`fuzzyrl.config.memory_budget`)"""
+MEMORY_BUDGET = MEMORY_BUDGET_BYTES
+"""the default of the most bytes of prototypes one :class:`FuzzyART` may allocate (16 GiB, the trainers'
+budget); ``FUZZYRL_MEMORY_BUDGET_GIB`` sets another (:func:`fuzzyrl.config.memory_budget`)"""
 
 
 class FuzzyART(nn.Module):

@@ -48,7 +48,7 @@ import math
 import torch
 from torch import Tensor
 
-from fuzzyrl.config import memory_budget
+from fuzzyrl.config import MEMORY_BUDGET_BYTES, memory_budget
 
 from .functional import (
     SOGPInsertInfo,
@@ -67,8 +67,9 @@ from .hyperparameters import GPHyperparameters
 __all__ = ["SparseOnlineGP"]
 
 
-MEMORY_BUDGET = 16 * 2**30
-"""most bytes one :class:`SparseOnlineGP` may allocate for its ``[*P, S, S]`` state (16 GiB), unless ``FUZZYRL_MEMORY_BUDGET_GIB`` sets another (:func:`fuzzyrl.config.memory_budget`)"""
+MEMORY_BUDGET = MEMORY_BUDGET_BYTES
+"""the default of the most bytes of ``[*P, S, S]`` state one :class:`SparseOnlineGP` may allocate (16 GiB, the trainers'
+budget); ``FUZZYRL_MEMORY_BUDGET_GIB`` sets another (:func:`fuzzyrl.config.memory_budget`)"""
 
 
 class SparseOnlineGP(GPHyperparameters):
