@@ -34,10 +34,10 @@ def _graph_time(launches, stream, reps: int, graph_steps: int) -> float:
     start, end = wp.Event(stream.device, enable_timing=True), wp.Event(stream.device, enable_timing=True)
     best = float("inf")
     for _ in range(3):
-        wp.record_event(start, stream)
+        stream.record_event(start)
         for _ in range(reps):
             wp.capture_launch(cap.graph, stream=stream)
-        wp.record_event(end, stream)
+        stream.record_event(end)
         wp.synchronize_event(end)
         best = min(best, wp.get_event_elapsed_time(start, end) / 1000.0 / (reps * graph_steps))
     return best
@@ -86,7 +86,7 @@ def main() -> None:
     import warp as wp
 
     wp.init()
-    stream = wp.Stream("cuda:0")
+    stream = wp.get_stream("cuda:0")  # the stream the simulators launch on
     rows = []
     for build in [b.strip() for b in args.builds.split(",") if b.strip()]:
         cmds, n = (wheeled_launches if args.sim == "wheeled" else soccer_launches)(args, build)
