@@ -55,7 +55,7 @@ def wheeled_launches(args, build: str):
         sim.step(ctrl.wheels)
     akey, awp = wsim._active(sim.state, None)
     cmds = wsim._record(sim.model, sim.state, ctrl._wp, id(ctrl), akey, awp, sim.model.dt, 1)
-    return cmds, sim.num_robots
+    return cmds, sim.model.num_robots
 
 
 def soccer_launches(args, build: str):

@@ -30,9 +30,10 @@ import warp as wp
 
 from ..noise import noise_state
 from .kernels import _S_SENSE, _S_SENSE_RESET, MapArrays, SensorParams, StateArrays, range_noise
+from .kernels_tables import table_normal
 from .kernels_geometry import aabb_gap, body_frame, four_rays, ray_hit, ray_hit_rcp
 
-__all__ = ["ray_groups", "rays_kernel", "noise_kernel", "GROUP"]
+__all__ = ["ray_groups", "rays_kernel", "noise_kernel", "noise_tiled_kernel", "GROUP", "NOISE_COLS"]
 
 GROUP = 4
 """Rays a thread of :func:`rays_kernel` tests against each wall it loads."""
@@ -168,3 +169,61 @@ def noise_kernel(
     tk = state.tick[i] - wp.where(do_move != 0, 1, 0)
     stream = wp.where(do_move != 0, _S_SENSE, _S_SENSE_RESET)
     range_noise(i, noise_state(state.seed[i], state.robot_id[i], tk, stream), sensors, state, ntab)
+
+
+NOISE_COLS = 32
+"""Sensors a block of :func:`noise_tiled_kernel` stages through shared memory at a time."""
+
+
+@functools.cache
+def noise_tiled_kernel(block: int = 128):
+    """:data:`noise_kernel` for CUDA with coalesced memory traffic: a block of ``block`` threads
+    takes ``block`` consecutive robots (a thread per robot, its RNG chain in registers, as there)
+    and moves their readings through shared memory :data:`NOISE_COLS` sensors at a time, so that
+    global loads and stores are whole rows of neighbouring robots. The thread-per-robot kernel
+    reads and writes ``ranges[i, j]`` for its own i: at P4's 193 sensors a warp's 32 accesses
+    then fall in 32 cache lines 772 B apart (one H100, 1 M robots: 4.45 ms a step, 40 % of it).
+
+    Launch with ``wp.launch_tiled(..., dim=ceil(N / block), block_dim=block)``, the inputs of
+    :data:`noise_kernel` and then ``state.ranges`` (a tile cannot be stored through a struct). Same draws and arithmetic as :data:`noise_kernel`; on the CPU, where a
+    block runs one lane unless ``wp.config.enable_cpu_blocks`` is set, use that kernel.
+    """
+    B = block
+    C = NOISE_COLS
+
+    @wp.kernel(module="unique", enable_backward=False, module_options={"block_dim": B})
+    def noise_tiled(
+        sensors: SensorParams,
+        state: StateArrays,
+        active: wp.array(dtype=wp.bool),
+        do_move: int,
+        ntab: wp.array(dtype=wp.float32),
+        ranges: wp.array2d(dtype=wp.float32),
+    ):
+        blk, lane = wp.tid()
+        i0 = blk * B
+        i = i0 + lane
+        on = False
+        rng = wp.uint32(0)
+        if i < ranges.shape[0]:
+            on = active[i]
+            tk = state.tick[i] - wp.where(do_move != 0, 1, 0)
+            stream = wp.where(do_move != 0, _S_SENSE, _S_SENSE_RESET)
+            rng = noise_state(state.seed[i], state.robot_id[i], tk, stream)
+        S = sensors.count
+        for c0 in range(0, S, C):
+            t = wp.tile_load(ranges, shape=(B, C), offset=(i0, c0), storage="shared")
+            for q in range(C):
+                j = c0 + q
+                val = float(0.0)
+                out = float(0.0)
+                if on and j < S:
+                    sp = sensors.par[j]
+                    val = t[lane, q]
+                    nz = table_normal(wp.randf(rng), ntab)
+                    noisy = wp.clamp(val + (sp[1] + sp[2] * val) * nz, 0.0, sp[0])
+                    out = wp.where(val < sp[0], noisy, val)
+                wp.tile_scatter_masked(t, lane, q, out, on and j < S)
+            wp.tile_store(ranges, t, offset=(i0, c0))
+
+    return noise_tiled

@@ -36,7 +36,7 @@ import torch
 import warp as wp
 
 from .kernels import bake_table, parse_variant, reset_kernel, step_kernel
-from .kernels_rays import noise_kernel, ray_groups, rays_kernel
+from .kernels_rays import noise_kernel, noise_tiled_kernel, ray_groups, rays_kernel
 from .maps import Map
 from .model import Control, Model, State, _as_index, make_state
 from .presets import preset as get_preset
@@ -156,6 +156,13 @@ def _split_sensing(model: Model):
     return built[key]
 
 
+def _tiled_noise(model: Model) -> bool:
+    """Whether a ``split*`` build draws its range noise with
+    :func:`~.kernels_rays.noise_tiled_kernel` (CUDA, or a CPU with ``wp.config.enable_cpu_blocks``,
+    where a block runs all its lanes) rather than :data:`~.kernels_rays.noise_kernel`."""
+    return model.device.type == "cuda" or bool(getattr(wp.config, "enable_cpu_blocks", False))
+
+
 def _active(state: State, mask) -> tuple[str, wp.array]:
     if mask is None:
         return "all", state._wp["_all"]
@@ -225,15 +232,20 @@ def _record(
                 ),
             )
             if model.noise:
-                cmds += (
-                    wp.launch(
-                        noise_k,
-                        dim=model.num_robots,
-                        inputs=[model._wp_sensors, state._wp_state, active_wp, int(do_move), model._wp_ntab],
+                noise_inputs = [model._wp_sensors, state._wp_state, active_wp, int(do_move), model._wp_ntab]
+                if _tiled_noise(model):
+                    block = noise_tiled_kernel().module.options["block_dim"]
+                    cmd = wp.launch_tiled(
+                        noise_tiled_kernel(),
+                        dim=(model.num_robots + block - 1) // block,
+                        inputs=[*noise_inputs, state._wp_state.ranges],
                         device=model.wp_device,
+                        block_dim=block,
                         record_cmd=True,
-                    ),
-                )
+                    )
+                else:
+                    cmd = wp.launch(noise_k, dim=model.num_robots, inputs=noise_inputs, device=model.wp_device, record_cmd=True)
+                cmds += (cmd,)
         state._launches[key] = cmds
     return cmds
 

@@ -75,6 +75,21 @@ def test_wheeled_builds_agree_on_cpu(preset, m, monkeypatch):
         assert worst["ranges_buffer"] <= 1e-3, (close, worst)
 
 
+@pytest.mark.parametrize("preset,m", CASES)
+def test_split_tiled_noise_equals_plain_on_cpu(preset, m, monkeypatch):
+    """The CUDA noise of the ``split`` builds (:func:`~fuzzyrl.envs.wheeled.kernels_rays.noise_tiled_kernel`,
+    readings staged through shared memory a block of robots at a time) draws what the fused step
+    draws, bit for bit: run here on the CPU with ``enable_cpu_blocks`` (every lane of a block
+    runs), 200 robots (a partial block) through steps and resets."""
+    import warp as wp
+
+    ref = _fleet(preset, m, 200, 20, "cpu", "plain", monkeypatch)
+    monkeypatch.setattr(wp.config, "enable_cpu_blocks", True)
+    got = _fleet(preset, m, 200, 20, "cpu", "split", monkeypatch)  # _fleet undoes the setting
+    assert not wp.config.enable_cpu_blocks
+    assert all(torch.equal(ref[f], got[f]) for f in FIELDS)
+
+
 def test_variant_names_are_checked():
     from fuzzyrl.envs.wheeled.kernels import parse_variant
 
