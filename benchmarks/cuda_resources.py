@@ -117,7 +117,8 @@ def wheeled_builds(preset: str, builds):
         yield f"wheeled {preset}", build, "step (a thread per robot)", wk.step_kernel(m.robot.footprint, m.clusters, build, table)
         if name.startswith("split"):
             yield f"wheeled {preset}", build, "readings (a thread per robot and 4 rays)", wr.rays_kernel(name == "split_rcp", block, blocks)
-            yield f"wheeled {preset}", build, "range noise (a thread per robot)", wr.noise_kernel
+            yield f"wheeled {preset}", build, "range noise (a thread per robot; the CPU's)", wr.noise_kernel
+            yield f"wheeled {preset}", build, "range noise, tiled (a block of robots in shared memory; CUDA's)", wr.noise_tiled_kernel()
 
 
 def fuzzy_builds(builds):

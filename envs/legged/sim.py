@@ -32,11 +32,19 @@ from .ids import HeadMode
 from .model import SoccerModel, SoccerState
 from .plays import Start, start_boxes
 
-__all__ = ["SoccerSim", "CUDA_KERNEL_ENV"]
+__all__ = ["SoccerSim", "CUDA_KERNEL_ENV", "CUDA_DEFAULT"]
 
 CUDA_KERNEL_ENV = "FUZZYRL_SOCCER_CUDA_KERNEL"
 """Environment variable naming the primitive step's CUDA build (one of
-:data:`~.kernels.CUDA_VARIANTS`; default ``plain``); the CPU always runs the plain kernel."""
+:data:`~.kernels.CUDA_VARIANTS`, optionally ``/B`` or ``/BxK``; default :data:`CUDA_DEFAULT`);
+the CPU always runs the plain kernel."""
+
+CUDA_DEFAULT = "split/128x4"
+"""The CUDA build when :data:`CUDA_KERNEL_ENV` is unset. One H100, 2026-12-22
+(``benchmarks/soccer_step.py --device cuda --cuda-kernels plain,split,split/128x4``): 4.2 M robots
+``plain`` 9.9e8, ``split`` 1.14e9, ``split/128x4`` 1.19e9 robot-steps/s; 16.8 M ``plain`` 1.01e9,
+``split/128x4`` 1.20e9. Of its 3.5 ms a step at 4.2 M, perception is 2.9 ms
+(``benchmarks/step_phases.py``)."""
 
 
 class SoccerSim:
@@ -134,7 +142,7 @@ class SoccerSim:
     def _rebuild(self) -> None:
         self._p = self.model.params(noisy=self._noisy, seed=self._seed, id_offset=self._id_offset)
         F, N, v = self.num_fields, self.num_robots, self._views
-        build = os.environ.get(CUDA_KERNEL_ENV, "plain") if self.device.type == "cuda" else "plain"
+        build = os.environ.get(CUDA_KERNEL_ENV) or CUDA_DEFAULT if self.device.type == "cuda" else "plain"
         self._step_cmds = self.step_launches(build)
         self._act_cmd = self._record(self._kb.behaviour_kernel, N, [self._p, self._bp, self._s, v["beh"]])
         self._beh_k = self.config.behaviour_max_steps
