@@ -11,8 +11,10 @@ after the step kernel (which still moves the robot, lists the near walls and rea
    writes the group's sensors' readings, ``min(max range, min over its rays and the walls)``. The
    threads of one robot are neighbours, so a warp reads the pose and walls of one or two robots
    and writes their readings close together (the design; not yet timed on a card).
-2. :data:`noise_kernel`, a thread per robot: the keyed range noise. It stays sequential per robot
-   because the noise stream is (every sensor's draw is the next state of one RNG chain).
+2. the keyed range noise, a thread per robot, sequential per robot because the noise stream is
+   (every sensor's draw is the next state of one RNG chain): on CUDA :func:`noise_tiled_kernel`,
+   which moves a block of robots' readings through shared memory so that the loads and stores
+   are coalesced, on the CPU :data:`noise_kernel`.
 
 The arithmetic is the fused ``plain`` build's, ray-wall test for ray-wall test (the same body-frame
 transform, the same test, walls in the same order; walls whose box is past every ray's reach are
