@@ -127,8 +127,8 @@ OBJECTS: tuple[str, ...] = (
     "landmark_bottom_mid",
     "landmark_bottom_right",
 )
-"""Objects of the local map, in row order (the kernels handle the ball, then the two goals, then
-the landmarks, each kind in its own loop)."""
+"""Objects of the local map, in row order (the kernels look at them in this order, one loop whose
+body picks the kind's position and blob size by the row index)."""
 NUM_OBJECTS = len(OBJECTS)
 NUM_LANDMARKS = sum(o.startswith("landmark_") for o in OBJECTS)
 assert OBJECTS[:3] == ("ball", "target_goal", "own_goal") and NUM_LANDMARKS == NUM_OBJECTS - 3

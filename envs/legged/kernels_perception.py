@@ -50,15 +50,14 @@ def detect(
     rel: world offset robot -> object; (c, sn): heading cos/sin; (cp, sp): head pan cos/sin;
     kpx: the object's blob area at 1 m (area = kpx / d², or kpx |dx| / d³ for a goal mouth seen
     obliquely). Seen = centre in the horizontal FOV and area >= min_px, tested without dividing
-    and combined into one test, so that the only data-dependent branch is "visible"."""
+    and combined into one test, so that the only data-dependent branch is "visible" (``goal`` is
+    a select, not a branch: :func:`perceive` calls this once, in one loop over all objects)."""
     u = c * rel[0] + sn * rel[1]
     v = -sn * rel[0] + c * rel[1]
     uc = cp * u + sp * v
     vc = -sp * u + cp * v
     d2 = u * u + v * v + 1.0e-12
-    big = kpx - p.min_px * d2
-    if goal:
-        big = kpx * wp.abs(rel[0]) - p.min_px * d2 * wp.sqrt(d2)
+    big = wp.where(goal, kpx * wp.abs(rel[0]) - p.min_px * d2 * wp.sqrt(d2), kpx - p.min_px * d2)
     fov = p.tan_half_fov * uc - wp.abs(vc)
     margin = wp.where(uc < fov, uc, fov)  # min without NaN handling
     margin = wp.where(big < margin, big, margin)
@@ -66,8 +65,7 @@ def detect(
     if margin > 0.0 and seeing:
         d = wp.sqrt(d2)
         px = kpx / d2
-        if goal:
-            px = px * wp.abs(rel[0]) / d
+        px = wp.where(goal, px * wp.abs(rel[0]) / d, px)
         ru = u
         rv = v
         pm = wp.min(px, p.img_area)
@@ -132,16 +130,16 @@ def perceive(i: int, f: int, odo: wp.vec4, decay: float, tick: int, stream: int,
     hx = float(s.attack[i]) * p.hl
     seeing = s.fallen[i] == 0
     rng = noise_state(p.seed, i + p.id_offset, tick, stream)
-    # one loop per object kind, so that no loop body branches on the kind; each record is
-    # written back with its polar form B(theta, d, s, CV) (zero for never-seen objects)
-    r, rng = detect(odometry(s.rec[i, 0], odo, decay, p.forget_cv), s.ball_pos[f] - xy, c, sn, cp, sp, p.px_ball, False, seeing, rng, p)
-    store(i, 0, r, s)
-    for o in range(1, 3):
-        w = wp.vec2(wp.where(o == 1, hx, -hx), 0.0)
-        r, rng = detect(odometry(s.rec[i, o], odo, decay, p.forget_cv), w - xy, c, sn, cp, sp, p.px_goal, True, seeing, rng, p)
-        store(i, o, r, s)
-    for o in range(3, NUM_OBJECTS):
-        r, rng = detect(odometry(s.rec[i, o], odo, decay, p.forget_cv), p.landmarks[o - 3] - xy, c, sn, cp, sp, p.px_landmark, False, seeing, rng, p)
+    ball = s.ball_pos[f]
+    # one loop over the objects (ball, own/opponent goal, landmarks), the kind chosen by selects:
+    # one inlined detect() instead of three is 95 registers a CUDA thread instead of 187 (sm_90,
+    # benchmarks/cuda_resources.py); each record is written back with its polar form
+    # B(theta, d, s, CV) (zero for never-seen objects)
+    for o in range(NUM_OBJECTS):
+        lm = p.landmarks[wp.max(o - 3, 0)]
+        w = wp.where(o == 0, ball, wp.where(o == 1, wp.vec2(hx, 0.0), wp.where(o == 2, wp.vec2(-hx, 0.0), lm)))
+        kpx = wp.where(o == 0, p.px_ball, wp.where(o < 3, p.px_goal, p.px_landmark))
+        r, rng = detect(odometry(s.rec[i, o], odo, decay, p.forget_cv), w - xy, c, sn, cp, sp, kpx, o == 1 or o == 2, seeing, rng, p)
         store(i, o, r, s)
 
 
