@@ -139,7 +139,7 @@ BUILDS = {
     "fuzzy": lambda: fuzzy_builds(["generic", "static", "baked"]),
     "soccer": lambda: soccer_builds(["plain", "plain/128x4", "split", "split/128x4"]),
     "p1": lambda: wheeled_builds("p1", ["plain", "baked_rcp/128x4", "split_rcp/128x4"]),
-    "p4": lambda: wheeled_builds("p4", ["rcp/128x4", "rays4_rcp/64x8", "split_rcp", "split_rcp/128x4"]),
+    "p4": lambda: wheeled_builds("p4", ["rcp/128x4", "rays4_rcp/64x8", "split_rcp", "split_rcp/128x8"]),
 }
 
 

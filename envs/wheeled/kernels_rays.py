@@ -173,8 +173,10 @@ def noise_kernel(
     range_noise(i, noise_state(state.seed[i], state.robot_id[i], tk, stream), sensors, state, ntab)
 
 
-NOISE_COLS = 32
-"""Sensors a block of :func:`noise_tiled_kernel` stages through shared memory at a time."""
+NOISE_COLS = 31
+"""Sensors a block of :func:`noise_tiled_kernel` stages through shared memory at a time: an odd
+number, so that the block's threads, each reading its own row of the shared tile, fall in
+different memory banks (a row of 32 floats would put all 32 threads of a warp in one bank)."""
 
 
 @functools.cache
@@ -217,7 +219,6 @@ def noise_tiled_kernel(block: int = 128):
             t = wp.tile_load(ranges, shape=(B, C), offset=(i0, c0), storage="shared")
             for q in range(C):
                 j = c0 + q
-                val = float(0.0)
                 out = float(0.0)
                 if on and j < S:
                     sp = sensors.par[j]
@@ -225,6 +226,8 @@ def noise_tiled_kernel(block: int = 128):
                     nz = table_normal(wp.randf(rng), ntab)
                     noisy = wp.clamp(val + (sp[1] + sp[2] * val) * nz, 0.0, sp[0])
                     out = wp.where(val < sp[0], noisy, val)
+                # each thread writes its own row; the scatter syncs the block, so the store below
+                # (which copies other threads' rows) sees every write
                 wp.tile_scatter_masked(t, lane, q, out, on and j < S)
             wp.tile_store(ranges, t, offset=(i0, c0))
 

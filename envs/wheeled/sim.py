@@ -91,7 +91,7 @@ _cuda_kernels: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # model 
 
 def cuda_variant(model: Model) -> str:
     """The CUDA build for this model: :data:`CUDA_KERNEL_ENV` if set, else ``baked_rcp/128x4``
-    for a small ray table (P1's 21 rays) and ``rays4_rcp/64x8`` otherwise (P4's 193).
+    for a small ray table (P1's 21 rays) and ``split_rcp/128x8`` otherwise (P4's 193).
 
     Measured (``benchmarks/wheeled_step.py --cuda-kernels ...``): P1 at 16.8 M robots, one H200
     (2026-12-21): ``plain`` 4.6e8, ``baked/128x4`` 1.4e9 (bit-exact arithmetic),
@@ -101,13 +101,16 @@ def cuda_variant(model: Model) -> str:
     9.04e7 (bit-exact), ``rays4_rcp/64x8`` 9.30e7 (``rcp/128x4`` 3.43e7 and ``rays_rcp/64x8``
     7.37e7 in that run); H200, 2026-12-21: ``fast/128x4`` 5.8e7 with fast math, where a grazing
     beam can flip between hit and miss against the CPU. The ``split*`` builds (readings a thread
-    per robot and four rays, :mod:`~.kernels_rays`) are not timed on a card yet, so not a default.
+    per robot and four rays, then the noise, :mod:`~.kernels_rays`), fifth run of 2026-12-22: P4
+    at 1 M robots, H100, ``rays4_rcp/64x8`` 9.29e7, ``split_rcp`` 9.67e7, ``split_rcp/128x8``
+    9.97e7 (thread-per-robot noise); H200, with the shared-memory noise, 1.04e8 / 1.15e8 /
+    1.21e8. P1 at 16.8 M, H200: ``split_rcp/128x4`` 7.6e8 against ``baked_rcp/128x4`` 1.88e9.
     """
     env = os.environ.get(CUDA_KERNEL_ENV)
     if env:
         return env
     real = int((model.ray_sensor >= 0).sum())
-    return "baked_rcp/128x4" if real <= BAKED_MAX_RAYS else "rays4_rcp/64x8"
+    return "baked_rcp/128x4" if real <= BAKED_MAX_RAYS else "split_rcp/128x8"
 
 
 def _variant(model: Model) -> str:

@@ -127,7 +127,7 @@ def test_ray_groups_hold_whole_sensors():
         ray_groups(torch.zeros(5, dtype=torch.long), 1)
 
 
-CUDA_BUILDS = [*VARIANTS, "baked/128x4", "baked_rcp/128x4", "rcp/128x4", "rays_rcp/128x4", "rays_rcp/64x8", "rays4_rcp/64x8", "split_rcp/128x4"]
+CUDA_BUILDS = [*VARIANTS, "baked/128x4", "baked_rcp/128x4", "rcp/128x4", "rays_rcp/128x4", "rays_rcp/64x8", "rays4_rcp/64x8", "split_rcp/128x4", "split_rcp/128x8"]
 
 
 @pytest.mark.gpu
