@@ -43,8 +43,9 @@ CUDA_DEFAULT = "split/128x4"
 """The CUDA build when :data:`CUDA_KERNEL_ENV` is unset. One H100, 2026-12-22
 (``benchmarks/soccer_step.py --device cuda --cuda-kernels plain,split,split/128x4``): 4.2 M robots
 ``plain`` 9.9e8, ``split`` 1.14e9, ``split/128x4`` 1.19e9 robot-steps/s; 16.8 M ``plain`` 1.01e9,
-``split/128x4`` 1.20e9. Of its 3.5 ms a step at 4.2 M, perception is 2.9 ms
-(``benchmarks/step_phases.py``)."""
+``split/128x4`` 1.20e9. With perception as one loop over the objects: H100, 4.2 M, ``plain``
+1.09e9, ``split/128x4`` 1.55e9; H200, 16.8 M, 1.14e9 / 1.85e9 (``split/128x6`` 1.60e9 at 4.2 M).
+Perception is still ~75 % of the step (``benchmarks/step_phases.py``)."""
 
 
 class SoccerSim:
