@@ -214,16 +214,22 @@ A build may be suffixed ``/B`` or ``/BxK`` (e.g. ``baked/128x4``): CUDA blocks o
 
 
 @wp.func
+def noisy_reading(val: float, sp: wp.vec3, nz: float) -> float:
+    """A reading ``val`` (m) plus the standard normal ``nz`` scaled by its sensor's noise ``sp`` =
+    (max range, abs, rel), clipped to ``[0, max range]``; a reading at its max range (nothing seen)
+    stays."""
+    noisy = wp.clamp(val + (sp[1] + sp[2] * val) * nz, 0.0, sp[0])
+    return wp.where(val < sp[0], noisy, val)
+
+
+@wp.func
 def range_noise(i: int, rng: wp.uint32, sensors: SensorParams, state: StateArrays, ntab: wp.array(dtype=wp.float32)):
     """Robot i's readings (``state.ranges[i]``, m) plus keyed Gaussian noise, clipped to
     ``[0, max range]``; a reading at its max range (nothing seen) stays. One draw of ``rng`` per
     sensor, in sensor order."""
     for j in range(sensors.count):
         sp = sensors.par[j]
-        val = state.ranges[i, j]
-        nz = table_normal(wp.randf(rng), ntab)
-        noisy = wp.clamp(val + (sp[1] + sp[2] * val) * nz, 0.0, sp[0])
-        state.ranges[i, j] = wp.where(val < sp[0], noisy, val)
+        state.ranges[i, j] = noisy_reading(state.ranges[i, j], sp, table_normal(wp.randf(rng), ntab))
 
 
 def parse_variant(variant: str) -> tuple[str, int | None, int | None]:
@@ -540,11 +546,7 @@ def step_kernel(
             if noise_on != 0:
                 st2 = noise_state(sd, rid, tk, wp.where(do_move != 0, _S_SENSE, _S_SENSE_RESET))
                 for j in range(S):
-                    sp = sensors.par[j]
-                    val = sb[j]
-                    nz = table_normal(wp.randf(st2), ntab)
-                    noisy = wp.clamp(val + (sp[1] + sp[2] * val) * nz, 0.0, sp[0])
-                    state.ranges[i, j] = wp.where(val < sp[0], noisy, val)
+                    state.ranges[i, j] = noisy_reading(sb[j], sensors.par[j], table_normal(wp.randf(st2), ntab))
             else:
                 for j in range(S):
                     state.ranges[i, j] = sb[j]

@@ -31,7 +31,7 @@ import torch
 import warp as wp
 
 from ..noise import noise_state
-from .kernels import _S_SENSE, _S_SENSE_RESET, MapArrays, SensorParams, StateArrays, range_noise
+from .kernels import _S_SENSE, _S_SENSE_RESET, MapArrays, SensorParams, StateArrays, noisy_reading, range_noise
 from .kernels_tables import table_normal
 from .kernels_geometry import aabb_gap, body_frame, four_rays, ray_hit, ray_hit_rcp
 
@@ -189,8 +189,9 @@ def noise_tiled_kernel(block: int = 128):
     then fall in 32 cache lines 772 B apart (one H100, 1 M robots: 4.45 ms a step, 40 % of it).
 
     Launch with ``wp.launch_tiled(..., dim=ceil(N / block), block_dim=block)``, the inputs of
-    :data:`noise_kernel` and then ``state.ranges`` (a tile cannot be stored through a struct). Same draws and arithmetic as :data:`noise_kernel`; on the CPU, where a
-    block runs one lane unless ``wp.config.enable_cpu_blocks`` is set, use that kernel.
+    :data:`noise_kernel` and then ``state.ranges`` (a tile cannot be stored through a struct).
+    Same draws and arithmetic as :data:`noise_kernel`; on the CPU, where a block runs one lane
+    unless ``wp.config.enable_cpu_blocks`` is set, use that kernel.
     """
     B = block
     C = NOISE_COLS
@@ -221,11 +222,7 @@ def noise_tiled_kernel(block: int = 128):
                 j = c0 + q
                 out = float(0.0)
                 if on and j < S:
-                    sp = sensors.par[j]
-                    val = t[lane, q]
-                    nz = table_normal(wp.randf(rng), ntab)
-                    noisy = wp.clamp(val + (sp[1] + sp[2] * val) * nz, 0.0, sp[0])
-                    out = wp.where(val < sp[0], noisy, val)
+                    out = noisy_reading(t[lane, q], sensors.par[j], table_normal(wp.randf(rng), ntab))
                 # each thread writes its own row; the scatter syncs the block, so the store below
                 # (which copies other threads' rows) sees every write
                 wp.tile_scatter_masked(t, lane, q, out, on and j < S)
