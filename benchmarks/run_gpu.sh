@@ -24,13 +24,13 @@ run wheeled_check 90 python3 benchmarks/wheeled_gpu_check.py
 run cuda_agreement 300 python3 -m pytest -q -p no:cacheprovider -m gpu "$PWD/tests/envs/test_cuda_agreement.py"
 run wheeled_gpu 200 python3 benchmarks/wheeled_step.py --device cuda --sizes 65536,1048576,16777216 --peers warp --cuda-kernels plain,unroll/128x4,baked/128x4,baked_rcp/128x4 --json
 run wheeled_torch 60 python3 benchmarks/wheeled_step.py --device cuda --sizes 4096,16384 --peers warp,torch --json
-run wheeled_p4 200 python3 benchmarks/wheeled_step.py --device cuda --preset p4 --sizes 65536,1048576 --peers warp --cuda-kernels rcp/128x4,rays4_rcp/64x8,split_rcp,split_rcp/128x4 --json
+run wheeled_p4 200 python3 benchmarks/wheeled_step.py --device cuda --preset p4 --sizes 65536,1048576 --peers warp --cuda-kernels rays4_rcp/64x8,split_rcp,split_rcp/128x8 --json
 # where a split step's time goes (each launch alone, as a graph), P4 and soccer
-run phases_p4 200 python3 benchmarks/step_phases.py --sim wheeled --preset p4 --n 1048576 --builds rays4_rcp/64x8,split_rcp,split_rcp/128x4 --json
-run phases_soccer 240 python3 benchmarks/step_phases.py --sim soccer --n 4194304 --builds plain,split,split/128x4 --json
+run phases_p4 200 python3 benchmarks/step_phases.py --sim wheeled --preset p4 --n 1048576 --builds rays4_rcp/64x8,split_rcp/128x8 --json
+run phases_soccer 240 python3 benchmarks/step_phases.py --sim soccer --n 4194304 --builds plain,split/128x4 --json
 run wheeled_rollout 120 python3 benchmarks/wheeled_step.py --device cuda --sizes 4096,65536,1048576 --peers warp,torchrl --json
 # soccer: compiling each CUDA build of the big step takes tens of seconds; 16.8 M fields need ~2 min
-run soccer_gpu 300 python3 benchmarks/soccer_step.py --device cuda --sizes 4194304,16777216 --impls warp --cuda-kernels plain,plain/128x4,split,split/128x4 --budget 1.0 --repeats 2 --warmup 20 --json
+run soccer_gpu 300 python3 benchmarks/soccer_step.py --device cuda --sizes 4194304,16777216 --impls warp --cuda-kernels plain,split/128x4,split/128x6 --budget 1.0 --repeats 2 --warmup 20 --json
 run soccer_rollout 150 python3 benchmarks/soccer_step.py --device cuda --sizes 4096,65536,1048576 --impls rollout --budget 1.0 --repeats 2 --json
 run fuzzy_gpu 120 python3 benchmarks/fuzzy_inference.py --device cuda --json
 run p1_learner 120 python3 benchmarks/p1_learning.py --device cuda --sizes 1024,16384 --steps 100 --json
