@@ -70,15 +70,9 @@ def detect(
         rv = v
         pm = wp.min(px, p.img_area)
         if p.noisy != 0:
-            # three draws (bearing, distance, size) from one inlined randn
-            nb = float(0.0)
-            nd = float(0.0)
-            ns = float(0.0)
-            for q in range(3):
-                z, rng = randn(rng, p)
-                nb = wp.where(q == 0, z, nb)
-                nd = wp.where(q == 1, z, nd)
-                ns = wp.where(q == 2, z, ns)
+            nb, rng = randn(rng, p)
+            nd, rng = randn(rng, p)
+            ns, rng = randn(rng, p)
             k = wp.max(1.0 + p.dist_noise * nd, 1.0e-3 / d)
             sb, cb = fast_sincos(p.bearing_noise * nb)
             ru = k * (u * cb - v * sb)
