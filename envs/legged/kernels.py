@@ -258,9 +258,9 @@ registers rather than a GPU thread's local memory); ``fast``: ``unroll`` with CU
 ``split``: the step as three launches, :data:`walk_kernel` (a thread per robot),
 :data:`contacts_kernel` (a thread per field) and :data:`sense_kernel` (a thread per robot): the
 same functions in the same order as ``plain`` (the phases meet only through the state arrays,
-so splitting changes no value), in kernels of 20-59 kB of code against 97 kB; walking holds 94
+so splitting changes no value), in kernels of 27-59 kB of code against 104 kB; walking holds 94
 registers a thread (25 % occupancy on sm_90), contacts 156 (12.5 %, as the fused step) and
-perception 71 (38 %), read offline by ``benchmarks/cuda_resources.py``; ``split/128x4`` is the CUDA default
+perception 100 (25 %), read offline by ``benchmarks/cuda_resources.py``; ``split/128x4`` is the CUDA default
 (:data:`~.sim.CUDA_DEFAULT`, 20 % faster than ``plain`` on an H100). A build
 may be suffixed ``/B`` or ``/BxK`` (e.g. ``plain/128x4``): blocks of B threads and
 ``__launch_bounds__(B, K)`` (registers capped so that K blocks fit on a multiprocessor)."""
