@@ -261,7 +261,7 @@ same functions in the same order as ``plain`` (the phases meet only through the 
 so splitting changes no value), in kernels of 27-59 kB of code against 104 kB; walking holds 94
 registers a thread (25 % occupancy on sm_90), contacts 156 (12.5 %, as the fused step) and
 perception 100 (25 %), read offline by ``benchmarks/cuda_resources.py``; ``split/128x4`` is the CUDA default
-(:data:`~.sim.CUDA_DEFAULT`, 20 % faster than ``plain`` on an H100). A build
+(:data:`~.sim.CUDA_DEFAULT`, 1.42x ``plain`` on an H100 at 4.2 M robots). A build
 may be suffixed ``/B`` or ``/BxK`` (e.g. ``plain/128x4``): blocks of B threads and
 ``__launch_bounds__(B, K)`` (registers capped so that K blocks fit on a multiprocessor)."""
 

@@ -132,8 +132,9 @@ def perceive(i: int, f: int, odo: wp.vec4, decay: float, tick: int, stream: int,
     rng = noise_state(p.seed, i + p.id_offset, tick, stream)
     ball = s.ball_pos[f]
     # one loop over the objects (ball, own/opponent goal, landmarks), the kind chosen by selects:
-    # one inlined detect() instead of three is 95 registers a CUDA thread instead of 187 (sm_90,
-    # benchmarks/cuda_resources.py); each record is written back with its polar form
+    # one inlined detect() instead of three: the perception kernel holds 100 registers a CUDA
+    # thread instead of 199 (sm_90, benchmarks/cuda_resources.py): the split step 1.3x on an H100;
+    # each record is written back with its polar form
     # B(theta, d, s, CV) (zero for never-seen objects)
     for o in range(NUM_OBJECTS):
         lm = p.landmarks[wp.max(o - 3, 0)]

@@ -104,7 +104,8 @@ def cuda_variant(model: Model) -> str:
     per robot and four rays, then the noise, :mod:`~.kernels_rays`), fifth run of 2026-12-22: P4
     at 1 M robots, H100, ``rays4_rcp/64x8`` 9.29e7, ``split_rcp`` 9.67e7, ``split_rcp/128x8``
     9.97e7 (thread-per-robot noise); H200, with the shared-memory noise, 1.04e8 / 1.15e8 /
-    1.21e8. P1 at 16.8 M, H200: ``split_rcp/128x4`` 7.6e8 against ``baked_rcp/128x4`` 1.88e9.
+    1.21e8; H100 again, noise tiles of 31 columns: ``rays4_rcp/64x8`` 9.30e7, ``split_rcp/128x8``
+    1.27e8. P1 at 16.8 M, H200: ``split_rcp/128x4`` 7.6e8 against ``baked_rcp/128x4`` 1.88e9.
     """
     env = os.environ.get(CUDA_KERNEL_ENV)
     if env:
