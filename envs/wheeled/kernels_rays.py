@@ -162,6 +162,16 @@ def rays_kernel(rcp: bool = False, block: int | None = None, blocks: int | None 
     return sense_rays
 
 
+@wp.func
+def split_noise_state(i: int, state: StateArrays, do_move: int) -> wp.uint32:
+    """Robot i's RNG state for its range noise after the step kernel, keyed as the fused step
+    keys it: on the tick of the step (the step kernel has advanced the tick when it moved the
+    robot) and the sensing or reset stream."""
+    tk = state.tick[i] - wp.where(do_move != 0, 1, 0)
+    stream = wp.where(do_move != 0, _S_SENSE, _S_SENSE_RESET)
+    return noise_state(state.seed[i], state.robot_id[i], tk, stream)
+
+
 @wp.kernel(enable_backward=False)
 def noise_kernel(
     sensors: SensorParams,
@@ -171,14 +181,11 @@ def noise_kernel(
     ntab: wp.array(dtype=wp.float32),
 ):
     """The keyed range noise of each active robot's readings (after :func:`rays_kernel`), drawn
-    as the fused step draws it: keyed on the tick of the step (the step kernel has advanced the
-    tick when it moved the robot), one draw per sensor in sensor order."""
+    as the fused step draws it (:func:`split_noise_state`), one draw per sensor in sensor order."""
     i = wp.tid()
     if not active[i]:
         return
-    tk = state.tick[i] - wp.where(do_move != 0, 1, 0)
-    stream = wp.where(do_move != 0, _S_SENSE, _S_SENSE_RESET)
-    range_noise(i, noise_state(state.seed[i], state.robot_id[i], tk, stream), sensors, state, ntab)
+    range_noise(i, split_noise_state(i, state, do_move), sensors, state, ntab)
 
 
 NOISE_COLS = 31
@@ -221,9 +228,7 @@ def noise_tiled_kernel(block: int = 128):
         rng = wp.uint32(0)
         if i < ranges.shape[0]:
             on = active[i]
-            tk = state.tick[i] - wp.where(do_move != 0, 1, 0)
-            stream = wp.where(do_move != 0, _S_SENSE, _S_SENSE_RESET)
-            rng = noise_state(state.seed[i], state.robot_id[i], tk, stream)
+            rng = split_noise_state(i, state, do_move)
         S = sensors.count
         for c0 in range(0, S, C):
             t = wp.tile_load(ranges, shape=(B, C), offset=(i0, c0), storage="shared")
