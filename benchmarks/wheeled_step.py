@@ -21,7 +21,9 @@ Peers, in one run:
     loop, through the same kernel and the env's fused ``step_and_maybe_reset``
     (``envs/fast_mdp.py``); ``torchrl_generic`` the same rollout through TorchRL's generic
     ``step_and_maybe_reset`` (the path before it); ``torchrl_graph`` with ``cuda_graph=True``
-    (CUDA only: each env step replayed from one CUDA graph).
+    (CUDA only: ``--rollout-chunk`` steps, the random actions in them, replayed from one CUDA
+    graph, the rollout's length a whole number of chunks plus its eager first and last steps);
+    ``torchrl_graph1`` the same with one graph a step (``rollout_chunk=0``, the policy outside).
 
 On CUDA, ``--cuda-kernels plain,baked_rcp/128x4,...`` times several builds of the step kernel in
 one run from the same state (``warp[BUILD]`` columns; ``plain`` is the CPU build, the baseline; see
@@ -180,8 +182,8 @@ def _measure(n, args, peers, layout, noise, device, sync, steps_for):
         row["numpy"] = m * kn / t
         row["numpy_cpu_s"] = m * kn / c
         row["numpy_N"] = m
-    for peer in ("torchrl", "torchrl_generic", "torchrl_graph"):
-        if peer not in peers or (peer == "torchrl_graph" and device.type != "cuda"):
+    for peer in RL_PEERS:
+        if peer not in peers or (peer.startswith("torchrl_graph") and device.type != "cuda"):
             continue
         try:
             from fuzzyrl.envs import WheeledEnv
@@ -199,13 +201,19 @@ def _measure(n, args, peers, layout, noise, device, sync, steps_for):
             max_steps=10**9,
             start="cycle",  # the raw-step rows' starts, so the two compare (env default: random + jitter)
             jitter=(0.0, 0.0),
-            cuda_graph=peer == "torchrl_graph",
+            cuda_graph=peer.startswith("torchrl_graph"),
         )
+        env.rollout_chunk = args.rollout_chunk if peer == "torchrl_graph" else 0
         if peer == "torchrl_generic":  # TorchRL's own step + step_mdp + maybe_reset (before fast_mdp)
             from torchrl.envs import EnvBase
 
             env.step_and_maybe_reset = lambda td, env=env: EnvBase.step_and_maybe_reset(env, td)
         kr = steps_for(n, _best(lambda: env.rollout(3, break_when_any_done=False), 1, sync)[0] / 3)
+        if peer == "torchrl_graph":  # whole chunks between the eager first and last steps
+            K = max(args.rollout_chunk, 1)
+            kr = 2 + K * max(2, -(-(kr - 2) // K))
+        if peer.startswith("torchrl_graph"):  # capture outside the timed runs
+            _best(lambda: env.rollout(kr, break_when_any_done=False), 1, sync)
         t, c = _best(lambda: env.rollout(kr, break_when_any_done=False), max(1, args.repeats // 2), sync)
         row[peer] = n * kr / t
         if device.type == "cpu":
@@ -214,7 +222,7 @@ def _measure(n, args, peers, layout, noise, device, sync, steps_for):
         for p in ("torch", "numpy"):
             if p in row:
                 row[f"warp/{p}"] = row["warp"] / row[p]
-        for peer in ("torchrl", "torchrl_generic", "torchrl_graph"):
+        for peer in RL_PEERS:
             if peer in row:
                 row[f"{peer}/warp"] = row[peer] / row["warp"]
     return row, W, R
@@ -244,10 +252,13 @@ def main(argv=None) -> dict:
     ap.add_argument(
         "--peers",
         default="warp,torch,numpy,torchrl",
-        help="which of warp,torch,numpy,torchrl,torchrl_generic,torchrl_graph to run "
+        help="which of warp,torch,numpy,torchrl,torchrl_generic,torchrl_graph,torchrl_graph1 to run "
         "(torchrl_generic: TorchRL's own step_and_maybe_reset, the path before envs/fast_mdp.py; "
-        "torchrl_graph: cuda_graph=True, CUDA only)",
+        "torchrl_graph: cuda_graph=True, chunks of --rollout-chunk steps a graph; torchrl_graph1: "
+        "one graph a step; CUDA only)",
     )
+    ap.add_argument("--rollout-chunk", type=int, default=16,
+                    help="steps a CUDA graph for torchrl_graph (env.rollout_chunk, default 16)")
     ap.add_argument(
         "--budget", type=float, default=0.3, help="target seconds per timed run (default 0.3)"
     )
@@ -331,16 +342,19 @@ def main(argv=None) -> dict:
     return result
 
 
+RL_PEERS = ("torchrl", "torchrl_generic", "torchrl_graph1", "torchrl_graph")
+
+
 def _fmt(row: dict) -> str:
     parts = [f"N={row['N']:>8}"]
-    for k in ("warp", "torch", "numpy", "torchrl", "torchrl_generic", "torchrl_graph"):
+    for k in ("warp", "torch", "numpy", *RL_PEERS):
         if k in row:
             cpu = f" ({row[k + '_cpu_s']:.3g}/cpu-s)" if k + "_cpu_s" in row else ""
             parts.append(f"{k} {row[k]:.3g}{cpu}")
     for k in row:
         if k.startswith("warp["):
             parts.append(f"{k} {row[k]:.3g}")
-    for k in ("warp/torch", "warp/numpy", "torchrl/warp", "torchrl_generic/warp", "torchrl_graph/warp"):
+    for k in ("warp/torch", "warp/numpy", *(f"{p}/warp" for p in RL_PEERS)):
         if k in row:
             parts.append(f"{k} {row[k]:.3g}")
     if "torchrl_error" in row:

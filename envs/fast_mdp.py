@@ -35,6 +35,8 @@ native auto-reset, ``env.compile()``, a TensorDict on another device.
 
 from __future__ import annotations
 
+import warnings
+
 import torch
 from tensordict import TensorDict, TensorDictBase, is_tensor_collection
 
@@ -63,19 +65,25 @@ class FastStepAndReset:
             self.__dict__["_fast_mdp_cached"] = plan
         return plan
 
-    def _fast_mdp_ok(self, tensordict: TensorDictBase) -> bool:
+    def _fast_env_ok(self) -> bool:
+        """The env's side of :meth:`_fast_mdp_ok` (no TensorDict needed)."""
         d = self.__dict__
+        return (
+            not self.run_type_checks
+            and self._post_step_mdp_hooks is None
+            and not d.get("_torchrl_native_autoreset", False)
+            and d.get("_compiled_step_and_maybe_reset") is None
+            and self._fast_mdp_plan() is not None
+        )
+
+    def _fast_mdp_ok(self, tensordict: TensorDictBase) -> bool:
         return (
             type(tensordict) is TensorDict
             and tensordict.batch_size == self.batch_size
             and tensordict.device == self.device
-            and not self.run_type_checks
-            and self._post_step_mdp_hooks is None
-            and not d.get("_torchrl_native_autoreset", False)
-            and d.get("_compiled_step_and_maybe_reset") is None
             and "next" not in tensordict.keys()
             and "_step" not in tensordict.keys()
-            and self._fast_mdp_plan() is not None
+            and self._fast_env_ok()
         )
 
     def _reset_every_step(self) -> bool:
@@ -88,34 +96,19 @@ class FastStepAndReset:
         """One step and the next root, resetting done robots (see the module docstring)."""
         if not self._fast_mdp_ok(tensordict):
             return super().step_and_maybe_reset(tensordict)
+        return self._fast_step_and_reset(tensordict, self._use_graph())
+
+    def _fast_step_and_reset(self, tensordict: TensorDictBase, graph: bool):
         drop, take = self._fast_mdp_plan()
-        if self._use_graph():
+        if graph:
             step = self._graph_step(tensordict)
         else:
             step = self._fused_step(tensordict, take, self._reset_every_step())
-        nxt_vals, root_vals, fresh_only, mask, zero_extra = step
-        nxt = TensorDict._new_unsafe(nxt_vals, batch_size=self.batch_size, device=self.device)
+        nxt = TensorDict._new_unsafe(step[0], batch_size=self.batch_size, device=self.device)
         tensordict._set_str("next", nxt, validated=True, inplace=False, non_blocking=False)
         root = tensordict.empty()
-        for key, value in tensordict.items():  # the policy's entries, a collector's ...
-            if key in drop or key in root_vals:
-                continue
-            if mask is not None:  # TorchRL's where(..., pad=0) for entries _reset does not give
-                new = fresh_only.get(key)
-                if new is not None:
-                    value = torch.where(_cond(mask, value), new, value)
-                elif is_tensor_collection(value):
-                    value = value.apply(lambda x: x.masked_fill(_cond(zero_extra, x), 0))
-                else:
-                    value = value.masked_fill(_cond(zero_extra, value), 0)
-            elif is_tensor_collection(value):
-                value = value.copy()
+        for key, value in _next_root(tensordict, drop, *step[1:]).items():
             root._set_str(key, value, validated=True, inplace=False, non_blocking=False)
-        for key, value in root_vals.items():
-            root._set_str(key, value, validated=True, inplace=False, non_blocking=False)
-        for key, new in fresh_only.items():
-            if key not in root.keys():
-                root._set_str(key, new.masked_fill(~_cond(mask, new), 0), validated=True, inplace=False, non_blocking=False)
         return tensordict, root
 
     def _fused_step(self, tensordict: TensorDictBase, take: tuple[str, ...], every_step: bool):
@@ -179,9 +172,189 @@ class FastStepAndReset:
         return graph.replay, outs
 
     def release_graph(self) -> None:
-        """Drop the captured step graph; the next steps capture a new one."""
+        """Drop the captured step and rollout graphs; the next steps capture new ones."""
         self.__dict__.pop("_step_graph", None)
         self.__dict__.pop("_step_graph_warm", None)
+        self.__dict__.pop("_rollout_graph", None)
+
+    # ---- rollouts as graphs of several steps (cuda_graph=True) ----------------------------
+    #: Steps of a rollout replayed from one CUDA graph (``cuda_graph=True``); 0 or 1: one
+    #: graph a step, the policy outside it. Each step's entries go to graph-owned buffers
+    #: ``[chunk, N, ...]`` (per chunk, one copy a key into the rollout's ``[N, T, ...]``).
+    rollout_chunk: int = 16
+
+    def rollout(self, max_steps: int, policy=None, callback=None, *, auto_reset: bool = True,
+                break_when_any_done: bool | None = None, tensordict=None, **kwargs) -> TensorDictBase:
+        """TorchRL's :meth:`~torchrl.envs.EnvBase.rollout`. With ``cuda_graph=True`` on CUDA, a
+        rollout that does not stop at done (``break_when_any_done=False``) from a fresh reset
+        (``auto_reset``, no ``tensordict``, ``callback``, ``actions``, ``out``,
+        ``set_truncated``, ``storing_device``, ``auto_cast_to_device`` or ``set_state``) replays
+        :attr:`rollout_chunk` steps at a time from one CUDA graph, the policy in it (random
+        actions without one): one graph launch and a copy a key per chunk instead of TorchRL's
+        per-step work. The policy must then be capturable (no host reads, fixed output shapes;
+        its parameters are read in place, so an optimiser's updates are seen); if capturing
+        fails, a warning says why and the steps run one graph each. The entries are TorchRL's,
+        entry for entry; the first step and the last ``< rollout_chunk`` ones run without the
+        rollout graph (the last as TorchRL's ``env.step``, so done robots are left for the
+        next call to reset, as TorchRL does)."""
+        if self._graph_rollout_ok(max_steps, callback, auto_reset, break_when_any_done, tensordict, kwargs):
+            return self._graph_rollout(max_steps, policy, bool(kwargs.get("trust_policy", False)))
+        return super().rollout(max_steps, policy, callback, auto_reset=auto_reset,
+                               break_when_any_done=break_when_any_done, tensordict=tensordict, **kwargs)
+
+    def _graph_rollout_ok(self, max_steps, callback, auto_reset, break_when_any_done, tensordict, kw) -> bool:
+        storing = kw.get("storing_device")
+        return (
+            self._use_graph()
+            and int(self.rollout_chunk) > 1
+            and max_steps > int(self.rollout_chunk) + 1
+            and callback is None
+            and auto_reset
+            and tensordict is None
+            and break_when_any_done is False
+            and not kw.get("break_when_all_done")
+            and kw.get("actions") is None
+            and not kw.get("auto_cast_to_device", False)
+            and not kw.get("set_truncated", False)
+            and not kw.get("set_state", False)
+            and kw.get("out") is None
+            and (storing is None or torch.device(storing) == self.device)
+            and self._fast_env_ok()
+        )
+
+    def _graph_rollout(self, max_steps: int, policy, trust_policy: bool) -> TensorDictBase:
+        """The rollout of :meth:`rollout`'s graph case: ``TensorDict [N, T]`` named
+        ``(..., "time")``, as TorchRL's ``_rollout_nonstop`` and ``torch.stack`` give it."""
+        from torchrl.envs.utils import _make_compatible_policy
+
+        act = self.rand_action
+        if policy is not None:
+            act = _make_compatible_policy(policy, self.observation_spec, env=self, fast_wrap=True,
+                                          trust_policy=trust_policy)
+        T, K = int(max_steps), int(self.rollout_chunk)
+        root, out, t, chunk = self.reset(), None, 0, None
+        while t < T:
+            if 0 < t and t + K < T and chunk is not False:
+                if chunk is None:
+                    chunk = self._rollout_chunk_graph(policy, act, root, out, K)
+                if chunk:
+                    root = chunk.run(root, out, t)
+                    t += K
+                    continue
+            root.update(act(root))
+            if t == T - 1:  # TorchRL's last step: env.step, no reset
+                stepped, root = self.step(root), None
+            else:
+                stepped, root = self._fast_step_and_reset(root, graph=False)
+            if out is None:
+                out = stepped.apply(lambda x: x.new_empty((x.shape[0], T, *x.shape[1:])),
+                                    batch_size=[*self.batch_size, T])
+            out[:, t].update_(stepped)
+            t += 1
+        return out.refine_names(..., "time")
+
+    def _rollout_chunk_graph(self, policy, act, root: TensorDictBase, out: TensorDictBase, K: int):
+        """The cached :class:`_RolloutChunk` for ``policy`` and this root layout, captured on
+        first use; False (after a warning) where the layout or the capture does not allow one."""
+        layout = tuple((k, v.shape, v.dtype) for k, v in root.items(include_nested=True, leaves_only=True))
+        cached = self.__dict__.get("_rollout_graph")
+        if cached is not None and cached[0] is policy and cached[1] == (layout, K):
+            return cached[2]
+        self.__dict__.pop("_rollout_graph", None)  # free the old graph's buffers first
+        if any(is_tensor_collection(v) for v in root.values()):
+            chunk = False  # a nested entry: the eager path keeps TorchRL's layout
+        else:
+            try:
+                chunk = _RolloutChunk(self, act, root, out.get("next")[:, 0], K)
+            except Exception as err:  # noqa: BLE001 -- any capture failure: step without it
+                warnings.warn(f"rollout graph: capturing {K} steps with this policy failed ({err!r}); "
+                              "the rollout steps one graph at a time", RuntimeWarning, stacklevel=4)
+                chunk = False
+        self.__dict__["_rollout_graph"] = (policy, (layout, K), chunk)
+        return chunk
+
+
+class _RolloutChunk:
+    """``K`` steps of a rollout (policy, fused step, masked reset, the next root) captured as
+    one CUDA graph over buffers it owns: ``root[key] [K + 1, N, ...]`` (slot ``k`` the root
+    entries of step ``k``, slot ``K`` the root after the last: carried into slot 0 at the
+    next replay) and ``next[key] [K, N, ...]``."""
+
+    def __init__(self, env, act, root: TensorDictBase, nxt: TensorDictBase, K: int):
+        self.env, self.K = env, K
+        empty = lambda x, n: torch.empty((n, *x.shape), dtype=x.dtype, device=x.device)  # noqa: E731
+        self.root = {key: empty(v, K + 1) for key, v in root.items()}
+        self.next = {key: empty(v, K) for key, v in nxt.items()}
+        drop, take = env._fast_mdp_plan()
+
+        def steps():
+            for buf in self.root.values():
+                buf[0].copy_(buf[K])
+            for k in range(K):
+                views = {key: buf[k] for key, buf in self.root.items()}
+                td = TensorDict._new_unsafe(dict(views), batch_size=env.batch_size, device=env.device)
+                td.update(act(td))
+                if set(td.keys()) != set(views):
+                    raise KeyError(f"the policy's entries changed: {sorted(set(td.keys()) ^ set(views))}")
+                for key, view in views.items():
+                    value = td._get_str(key, None)
+                    if value is not view:
+                        view.copy_(value)
+                nxt_vals, *rest = env._fused_step(td, take, True)
+                for key, buf in self.next.items():
+                    buf[k].copy_(nxt_vals[key])
+                new_root = _next_root(td, drop, *rest)
+                for key, buf in self.root.items():
+                    buf[k + 1].copy_(new_root[key])
+            return ()
+
+        self.replay = env._capture(steps)[0]
+
+    def run(self, root: TensorDictBase, out: TensorDictBase, t: int) -> TensorDictBase:
+        """Steps ``t .. t + K - 1`` from ``root``: replay, then the entries into ``out[:, t:t+K]``;
+        the next root (views of slot ``K``, valid until the next replay)."""
+        K = self.K
+        for key, buf in self.root.items():
+            value = root._get_str(key, None)
+            if value.data_ptr() != buf[K].data_ptr():  # not already the carry slot
+                buf[K].copy_(value)
+        self.replay()
+        span = slice(t, t + K)
+        nxt = out._get_str("next", None)
+        for key, buf in self.root.items():
+            out._get_str(key, None)[:, span].copy_(buf[:K].transpose(0, 1))
+        for key, buf in self.next.items():
+            nxt._get_str(key, None)[:, span].copy_(buf.transpose(0, 1))
+        return TensorDict._new_unsafe({key: buf[K] for key, buf in self.root.items()},
+                                      batch_size=self.env.batch_size, device=self.env.device)
+
+
+def _next_root(tensordict, drop, root_vals, fresh_only, mask, zero_extra) -> dict:
+    """The entries of the next root (TorchRL's ``step_mdp`` then ``maybe_reset``), from the
+    step's root ``tensordict`` and :meth:`FastStepAndReset._fused_step`'s outputs: the
+    policy's (and a collector's) entries carried over, padded with 0 for reset robots where
+    ``_reset`` does not give them; the observations and done flags from ``root_vals``; entries
+    only ``_reset`` gives, 0 for the robots it did not reset."""
+    root = {}
+    for key, value in tensordict.items():  # the policy's entries, a collector's ...
+        if key in drop or key in root_vals:
+            continue
+        if mask is not None:  # TorchRL's where(..., pad=0) for entries _reset does not give
+            new = fresh_only.get(key)
+            if new is not None:
+                value = torch.where(_cond(mask, value), new, value)
+            elif is_tensor_collection(value):
+                value = value.apply(lambda x: x.masked_fill(_cond(zero_extra, x), 0))
+            else:
+                value = value.masked_fill(_cond(zero_extra, value), 0)
+        elif is_tensor_collection(value):
+            value = value.copy()
+        root[key] = value
+    root.update(root_vals)
+    for key, new in fresh_only.items():
+        if key not in root:
+            root[key] = new.masked_fill(~_cond(mask, new), 0)
+    return root
 
 
 def _cond(m: torch.Tensor, x: torch.Tensor) -> torch.Tensor:

@@ -147,7 +147,7 @@ def test_graph_step_buffers_on_cpu(policy):
 
     def make():
         env = _wheeled()
-        env.cuda_graph = True
+        env.cuda_graph, env.rollout_chunk = True, 0  # one graph a step
         env._use_graph = lambda: True
 
         def capture(fn):
@@ -187,20 +187,93 @@ def test_cuda_graph_is_opt_in():
 @pytest.mark.gpu
 @pytest.mark.parametrize("preset,m", [("p1", "p1_complex"), ("p4", "p4_room")])
 def test_cuda_graph_rollout_equals_launches(preset, m):
-    """On CUDA: the graph-replayed rollout equals the launched one and TorchRL's own path,
-    entry for entry (same device, same kernels)."""
+    """On CUDA: the rollout replayed from graphs of ``rollout_chunk`` steps (the policy in
+    them), the one replayed a graph a step, the launched one and TorchRL's own path are equal,
+    entry for entry (same device, same kernels), twice on one env."""
     if not torch.cuda.is_available():
         pytest.skip("no CUDA device")
     pol = TensorDictModule(_TwoOut(), ["sonar"], ["action", "loc"]) if preset == "p1" else None
-    outs = []
-    for mode in ("graph", "launch", "generic"):
-        env = WheeledEnv(m, num_envs=512, preset=preset, max_steps=23, device="cuda", cuda_graph=mode == "graph")
+    outs = {}
+    for mode in ("chunk", "graph", "launch", "generic"):
+        env = WheeledEnv(m, num_envs=512, preset=preset, max_steps=23, device="cuda", cuda_graph=mode in ("chunk", "graph"))
+        if mode == "graph":
+            env.rollout_chunk = 0
         if mode == "generic":
             _generic(env)
-        torch.manual_seed(0)
-        outs.append(env.rollout(60, pol, break_when_any_done=False))
-        if mode == "graph":
-            assert "_step_graph" in env.__dict__
-    assert int(outs[2]["next", "done"].sum()) >= 512
-    _assert_same(outs[0], outs[1])
-    _assert_same(outs[1], outs[2])
+        for call in range(2):
+            torch.manual_seed(call)
+            outs[mode, call] = env.rollout(60, pol, break_when_any_done=False)
+        assert ("_rollout_graph" in env.__dict__) == (mode == "chunk")
+        assert ("_step_graph" in env.__dict__) == (mode == "graph")
+    assert int(outs["generic", 0]["next", "done"].sum()) >= 512
+    for call in range(2):
+        for mode in ("chunk", "graph", "launch"):
+            _assert_same(outs[mode, call], outs["generic", call])
+
+
+def _stand_in_capture(env):
+    """A CUDA capture's effect, on the CPU: nothing the captured function does while capturing
+    survives it (the simulator and torch's generator are restored); each replay re-runs it and
+    copies its outputs into the captured ones."""
+
+    def capture(fn):
+        snap, rng = env.sim.snapshot(), torch.get_rng_state()
+        outs = fn()
+        env.sim.restore(snap)
+        torch.set_rng_state(rng)
+
+        def replay():
+            for buf, new in zip(_tensors(outs), _tensors(fn())):
+                buf.copy_(new)
+
+        return replay, outs
+
+    return capture
+
+
+@pytest.mark.parametrize("policy", [None, "extra"])
+@pytest.mark.parametrize("steps", [45, 11])
+def test_rollout_graph_plumbing_on_cpu(policy, steps):
+    """The rollout graph's plumbing (an eager first step, chunks of ``rollout_chunk`` steps
+    through graph-owned ``[K, N, ...]`` buffers, the carried root, the eager remainder and
+    TorchRL's last ``env.step``) gives TorchRL's rollout entry for entry, resets inside the
+    chunks, twice on one env (the cached graph), with the stand-in capture on the CPU."""
+    pol = TensorDictModule(_TwoOut(), ["sonar"], ["action", "loc"]) if policy else None
+    env = _wheeled()
+    env.cuda_graph, env.rollout_chunk = True, 8
+    env._use_graph = lambda: True
+    env._capture = _stand_in_capture(env)
+    ref = _generic(_wheeled())
+    for call in range(2):
+        torch.manual_seed(call)
+        fast = env.rollout(steps, pol, break_when_any_done=False)
+        assert ("_rollout_graph" in env.__dict__) == (steps > 9)
+        torch.manual_seed(call)
+        generic = ref.rollout(steps, pol, break_when_any_done=False)
+        if steps > 17:
+            assert int(generic["next", "done"].sum()) >= 24
+        assert fast.names == generic.names == [None, "time"]
+        _assert_same(fast, generic)
+    chunk = env.__dict__["_rollout_graph"][2] if steps > 9 else None
+    if chunk is not None:
+        assert chunk.K == 8 and chunk.root["sonar"].shape == (9, 24, 7)
+
+
+def test_rollout_graph_only_where_it_applies():
+    """Other rollouts (stopping at done, a callback, a given tensordict, no graph) take
+    TorchRL's own loop."""
+    env = _wheeled()
+    env.cuda_graph = True
+    env._use_graph = lambda: True
+    ok = lambda **kw: env._graph_rollout_ok(40, kw.pop("callback", None), kw.pop("auto_reset", True),  # noqa: E731
+                                            kw.pop("break_when_any_done", False), kw.pop("tensordict", None), kw)
+    assert ok()
+    assert not ok(break_when_any_done=None)
+    assert not ok(callback=print)
+    assert not ok(tensordict=env.reset())
+    assert not ok(set_truncated=True)
+    assert not ok(out=object())
+    assert not env._graph_rollout_ok(5, None, True, False, None, {})  # shorter than a chunk + 2
+    env.rollout_chunk = 0
+    assert not ok()
+    assert not WheeledEnv("p1_complex", num_envs=2, cuda_graph=True)._graph_rollout_ok(40, None, True, False, None, {})
