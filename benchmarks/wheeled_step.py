@@ -208,13 +208,16 @@ def _measure(n, args, peers, layout, noise, device, sync, steps_for):
             from torchrl.envs import EnvBase
 
             env.step_and_maybe_reset = lambda td, env=env: EnvBase.step_and_maybe_reset(env, td)
-        kr = steps_for(n, _best(lambda: env.rollout(3, break_when_any_done=False), 1, sync)[0] / 3)
+        def roll(steps, env=env):
+            return lambda: env.rollout(steps, break_when_any_done=False)
+
+        kr = steps_for(n, _best(roll(3), 1, sync)[0] / 3)
         if peer == "torchrl_graph":  # whole chunks between the eager first and last steps
             K = max(args.rollout_chunk, 1)
             kr = 2 + K * max(2, -(-(kr - 2) // K))
         if peer.startswith("torchrl_graph"):  # capture outside the timed runs
-            _best(lambda: env.rollout(kr, break_when_any_done=False), 1, sync)
-        t, c = _best(lambda: env.rollout(kr, break_when_any_done=False), max(1, args.repeats // 2), sync)
+            _best(roll(kr), 1, sync)
+        t, c = _best(roll(kr), max(1, args.repeats // 2), sync)
         row[peer] = n * kr / t
         if device.type == "cpu":
             row[f"{peer}_cpu_s"] = n * kr / c
