@@ -35,6 +35,7 @@ native auto-reset, ``env.compile()``, a TensorDict on another device.
 
 from __future__ import annotations
 
+import contextlib
 import warnings
 
 import torch
@@ -111,22 +112,59 @@ class FastStepAndReset:
             root._set_str(key, value, validated=True, inplace=False, non_blocking=False)
         return tensordict, root
 
-    def _fused_step(self, tensordict: TensorDictBase, take: tuple[str, ...], every_step: bool):
+    #: The env's ``_reset`` gives the entries of every robot, the reset ones' new and the others'
+    #: unchanged (it touches no robot outside the mask), so the next root's observations and
+    #: done flags are ``_reset``'s as they are, without TorchRL's masked ``where``; and while
+    #: :meth:`_state_views` is on, ``_step`` and ``_reset`` may give views of the simulator's
+    #: state instead of copies.
+    _reset_gives_all: bool = False
+
+    @contextlib.contextmanager
+    def _state_views(self, on: bool):
+        """While on, ``self._observe_views`` is True: the env's observations may be views."""
+        before = self.__dict__.get("_observe_views", False)
+        self.__dict__["_observe_views"] = on
+        try:
+            yield
+        finally:
+            self.__dict__["_observe_views"] = before
+
+    def _fused_step(self, tensordict: TensorDictBase, take: tuple[str, ...], every_step: bool,
+                    record=None, pad: bool = True):
         """The device work of one step: ``(next entries, next-root entries from "next" with
         the reset robots' values, entries only ``_reset`` gives, reset mask [N] or None,
         mask & ~mask.all() or None)``. With ``every_step`` it never reads a value on the host
-        (so a CUDA graph can hold it)."""
-        nxt = dict(self._step(tensordict).items())
+        (so a CUDA graph can hold it).
+
+        ``record(next entries)``, when given, is called between the step and the reset; with
+        :attr:`_reset_gives_all` the entries are then views of the state that the reset
+        overwrites (``record`` copies what it keeps; the returned next entries are stale).
+        ``pad=False``: no root entry outside ``_reset``'s needs TorchRL's zero padding for the
+        reset robots, so the mask is not built where nothing else needs it (mask None)."""
+        views = record is not None and self._reset_gives_all
+        with self._state_views(views):
+            nxt = dict(self._step(tensordict).items())
+        if record is not None:
+            record(nxt)
         root_vals = {key: nxt[key] for key in take if key in nxt}
         done = nxt["done"]
         if not (every_step or bool(done.any())):
             return nxt, root_vals, {}, None, None
-        reset = TensorDict._new_unsafe({"_reset": done.clone()}, batch_size=self.batch_size, device=self.device)
-        fresh = dict(self._reset(reset).items())
+        reset = TensorDict._new_unsafe({"_reset": done if views else done.clone()},
+                                       batch_size=self.batch_size, device=self.device)
+        with self._state_views(views):
+            fresh = dict(self._reset(reset).items())
+        left = list(root_vals)
+        if self._reset_gives_all:
+            left = [key for key in root_vals if key not in fresh]
+            for key in root_vals.keys() - set(left):
+                root_vals[key] = fresh.pop(key)
+        if not (pad or fresh or left):
+            return nxt, root_vals, fresh, None, None
         mask = done.reshape(*self.batch_size, -1).any(-1)
         zero_extra = mask & ~mask.all()  # TorchRL updates instead of padding when all reset
-        for key, value in root_vals.items():
-            new = fresh.pop(key, None)
+        for key in left:
+            value, new = root_vals[key], fresh.pop(key, None)
             root_vals[key] = (
                 value.masked_fill(_cond(zero_extra, value), 0)
                 if new is None
@@ -182,6 +220,8 @@ class FastStepAndReset:
     #: graph a step, the policy outside it. Each step's entries go to graph-owned buffers
     #: ``[chunk, N, ...]`` (per chunk, one copy a key into the rollout's ``[N, T, ...]``).
     rollout_chunk: int = 16
+    #: the rollout graph's buffers: ``[chunk, N, ...]`` (0) or ``[N, chunk, ...]`` (1)
+    rollout_stage_axis: int = 0
 
     def rollout(self, max_steps: int, policy=None, callback=None, *, auto_reset: bool = True,
                 break_when_any_done: bool | None = None, tensordict=None, **kwargs) -> TensorDictBase:
@@ -256,42 +296,56 @@ class FastStepAndReset:
     def _rollout_chunk_graph(self, policy, act, root: TensorDictBase, out: TensorDictBase, K: int):
         """The cached :class:`_RolloutChunk` for ``policy`` and this root layout, captured on
         first use; False (after a warning) where the layout or the capture does not allow one."""
-        layout = tuple((k, v.shape, v.dtype) for k, v in root.items(include_nested=True, leaves_only=True))
+        entries = tuple((k, v.shape, v.dtype) for k, v in root.items(include_nested=True, leaves_only=True))
+        layout = (entries, K, int(self.rollout_stage_axis))
         cached = self.__dict__.get("_rollout_graph")
-        if cached is not None and cached[0] is policy and cached[1] == (layout, K):
+        if cached is not None and cached[0] is policy and cached[1] == layout:
             return cached[2]
         self.__dict__.pop("_rollout_graph", None)  # free the old graph's buffers first
         if any(is_tensor_collection(v) for v in root.values()):
             chunk = False  # a nested entry: the eager path keeps TorchRL's layout
         else:
             try:
-                chunk = _RolloutChunk(self, act, root, out.get("next")[:, 0], K)
+                chunk = _RolloutChunk(self, act, root, out.get("next")[:, 0], K, _write_only(policy),
+                                      axis=int(self.rollout_stage_axis))
             except Exception as err:  # noqa: BLE001 -- any capture failure: step without it
                 warnings.warn(f"rollout graph: capturing {K} steps with this policy failed ({err!r}); "
                               "the rollout steps one graph at a time", RuntimeWarning, stacklevel=4)
                 chunk = False
-        self.__dict__["_rollout_graph"] = (policy, (layout, K), chunk)
+        self.__dict__["_rollout_graph"] = (policy, layout, chunk)
         return chunk
 
 
 class _RolloutChunk:
     """``K`` steps of a rollout (policy, fused step, masked reset, the next root) captured as
-    one CUDA graph over buffers it owns: ``root[key] [K + 1, N, ...]`` (slot ``k`` the root
-    entries of step ``k``, slot ``K`` the root after the last: carried into slot 0 at the
-    next replay) and ``next[key] [K, N, ...]``."""
+    one CUDA graph over buffers it owns, a slot a step: ``root[key]`` with ``K + 1`` slots
+    (slot ``k`` the root entries of step ``k``, slot ``K`` the root after the last, carried
+    into slot 0 at the next replay) and ``next[key]`` with ``K``. The slots are the first
+    dimension (``axis=0``, ``[K + 1, N, ...]``: contiguous writes a step, a transposing copy
+    into the rollout a chunk) or the second (``axis=1``, ``[N, K + 1, ...]``: strided writes
+    a step, a block copy a chunk)."""
 
-    def __init__(self, env, act, root: TensorDictBase, nxt: TensorDictBase, K: int):
-        self.env, self.K = env, K
-        empty = lambda x, n: torch.empty((n, *x.shape), dtype=x.dtype, device=x.device)  # noqa: E731
+    def __init__(self, env, act, root: TensorDictBase, nxt: TensorDictBase, K: int, written=(), axis=0):
+        self.env, self.K, self.axis = env, K, axis
+        N = env.batch_size[0]
+
+        def empty(x, n):
+            shape = (n, *x.shape) if axis == 0 else (N, n, *x.shape[1:])
+            return torch.empty(shape, dtype=x.dtype, device=x.device)
+
         self.root = {key: empty(v, K + 1) for key, v in root.items()}
         self.next = {key: empty(v, K) for key, v in nxt.items()}
+        slot = self.slot
         drop, take = env._fast_mdp_plan()
+        # entries the policy writes without reading: the carried value would be overwritten
+        self.carried = [key for key in self.root if key not in written]
+        pad = any(key not in take for key in self.carried)
 
         def steps():
-            for buf in self.root.values():
-                buf[0].copy_(buf[K])
+            for key in self.carried:
+                slot(self.root[key], 0).copy_(slot(self.root[key], K))
             for k in range(K):
-                views = {key: buf[k] for key, buf in self.root.items()}
+                views = {key: slot(buf, k) for key, buf in self.root.items()}
                 td = TensorDict._new_unsafe(dict(views), batch_size=env.batch_size, device=env.device)
                 td.update(act(td))
                 if set(td.keys()) != set(views):
@@ -300,33 +354,53 @@ class _RolloutChunk:
                     value = td._get_str(key, None)
                     if value is not view:
                         view.copy_(value)
-                nxt_vals, *rest = env._fused_step(td, take, True)
-                for key, buf in self.next.items():
-                    buf[k].copy_(nxt_vals[key])
+
+                def record(nxt_vals, k=k):
+                    for key, buf in self.next.items():
+                        slot(buf, k).copy_(nxt_vals[key])
+
+                _, *rest = env._fused_step(td, take, True, record=record, pad=pad)
                 new_root = _next_root(td, drop, *rest)
-                for key, buf in self.root.items():
-                    buf[k + 1].copy_(new_root[key])
+                for key in self.carried:
+                    slot(self.root[key], k + 1).copy_(new_root[key])
             return ()
 
         self.replay = env._capture(steps)[0]
 
+    def slot(self, buf: torch.Tensor, k) -> torch.Tensor:
+        """Slot ``k`` (an int or a slice) of a buffer, ``[N, ...]`` (``[N, len, ...]``)."""
+        if self.axis == 0:
+            return buf[k] if isinstance(k, int) else buf[k].transpose(0, 1)
+        return buf[:, k]
+
     def run(self, root: TensorDictBase, out: TensorDictBase, t: int) -> TensorDictBase:
         """Steps ``t .. t + K - 1`` from ``root``: replay, then the entries into ``out[:, t:t+K]``;
         the next root (views of slot ``K``, valid until the next replay)."""
-        K = self.K
-        for key, buf in self.root.items():
-            value = root._get_str(key, None)
-            if value.data_ptr() != buf[K].data_ptr():  # not already the carry slot
-                buf[K].copy_(value)
+        K, slot = self.K, self.slot
+        for key in self.carried:
+            carry, value = slot(self.root[key], K), root._get_str(key, None)
+            if value.data_ptr() != carry.data_ptr():  # not already the carry slot
+                carry.copy_(value)
         self.replay()
         span = slice(t, t + K)
         nxt = out._get_str("next", None)
         for key, buf in self.root.items():
-            out._get_str(key, None)[:, span].copy_(buf[:K].transpose(0, 1))
+            out._get_str(key, None)[:, span].copy_(slot(buf, slice(0, K)))
         for key, buf in self.next.items():
-            nxt._get_str(key, None)[:, span].copy_(buf.transpose(0, 1))
-        return TensorDict._new_unsafe({key: buf[K] for key, buf in self.root.items()},
+            nxt._get_str(key, None)[:, span].copy_(slot(buf, slice(0, K)))
+        return TensorDict._new_unsafe({key: slot(buf, K) for key, buf in self.root.items()},
                                       batch_size=self.env.batch_size, device=self.env.device)
+
+
+def _write_only(policy) -> frozenset:
+    """The root entries ``policy`` writes without reading them (None: TorchRL's random
+    actions, ``"action"``); empty where its keys are not known."""
+    if policy is None:
+        return frozenset({"action"})
+    ins, outs = getattr(policy, "in_keys", None), getattr(policy, "out_keys", None)
+    if ins is None or outs is None or not all(isinstance(k, str) for k in (*ins, *outs)):
+        return frozenset()
+    return frozenset(outs) - frozenset(ins)
 
 
 def _next_root(tensordict, drop, root_vals, fresh_only, mask, zero_extra) -> dict:

@@ -130,6 +130,8 @@ def _spec(row: ObservationKey, n: int, device) -> Bounded | Unbounded | Categori
 class WheeledEnv(FastStepAndReset, EnvBase):
     """TorchRL environment over the Warp wheeled-robot simulator (see the module docstring)."""
 
+    _reset_gives_all = True  # a masked reset leaves the other robots' state as it was
+
     def __init__(
         self,
         map: Map | str | Sequence[Map | str] = "p1_complex",
@@ -210,7 +212,7 @@ class WheeledEnv(FastStepAndReset, EnvBase):
         )
 
     def _observation(self) -> dict[str, torch.Tensor]:
-        out = observe(self._keys, self.sim.state)
+        out = observe(self._keys, self.sim.state, copy=not self.__dict__.get("_observe_views", False))
         if self._flat:
             flat = flatten(out, self._keys)
             if not self._per_key:

@@ -255,8 +255,9 @@ def action_key(robot: RobotConfig) -> ObservationKey:
     )
 
 
-def observe(keys: list[ObservationKey], state: State) -> dict[str, torch.Tensor]:
-    """``{key: [N, *shape] tensor}``: copies of the state's values for ``keys``."""
+def observe(keys: list[ObservationKey], state: State, copy: bool = True) -> dict[str, torch.Tensor]:
+    """``{key: [N, *shape] tensor}``: copies of the state's values for ``keys`` (views of them
+    with ``copy=False``, valid until the state changes)."""
     out = {}
     for k in keys:
         value = getattr(state, k.field)
@@ -264,7 +265,7 @@ def observe(keys: list[ObservationKey], state: State) -> dict[str, torch.Tensor]
             value = value[:, k.columns[0] : k.columns[1]]
         elif value.ndim == 1:
             value = value[:, None]
-        out[k.key] = value.clone()
+        out[k.key] = value.clone() if copy else value
     return out
 
 

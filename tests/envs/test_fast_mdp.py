@@ -231,16 +231,27 @@ def _stand_in_capture(env):
     return capture
 
 
-@pytest.mark.parametrize("policy", [None, "extra"])
-@pytest.mark.parametrize("steps", [45, 11])
-def test_rollout_graph_plumbing_on_cpu(policy, steps):
+def _plain_policy(td):
+    """A policy without in/out keys: every root entry is carried (and padded at resets)."""
+    sonar = td.get("sonar")
+    td.set("action", (sonar[:, :2] - 0.5).clamp(-0.4, 0.4))
+    td.set("loc", sonar.sum(-1, keepdim=True))
+    return td
+
+
+@pytest.mark.parametrize("policy", [None, "extra", "plain"])
+@pytest.mark.parametrize("steps,axis", [(45, 0), (45, 1), (11, 0)])
+def test_rollout_graph_plumbing_on_cpu(policy, steps, axis):
     """The rollout graph's plumbing (an eager first step, chunks of ``rollout_chunk`` steps
     through graph-owned ``[K, N, ...]`` buffers, the carried root, the eager remainder and
     TorchRL's last ``env.step``) gives TorchRL's rollout entry for entry, resets inside the
-    chunks, twice on one env (the cached graph), with the stand-in capture on the CPU."""
-    pol = TensorDictModule(_TwoOut(), ["sonar"], ["action", "loc"]) if policy else None
+    chunks, twice on one env (the cached graph), with the stand-in capture on the CPU. The
+    policies: random actions and a TensorDictModule (their outputs are not carried from step
+    to step) and a plain function (everything carried, TorchRL's zero padding at resets)."""
+    pol = {None: None, "plain": _plain_policy,
+           "extra": TensorDictModule(_TwoOut(), ["sonar"], ["action", "loc"])}[policy]
     env = _wheeled()
-    env.cuda_graph, env.rollout_chunk = True, 8
+    env.cuda_graph, env.rollout_chunk, env.rollout_stage_axis = True, 8, axis
     env._use_graph = lambda: True
     env._capture = _stand_in_capture(env)
     ref = _generic(_wheeled())
@@ -256,7 +267,8 @@ def test_rollout_graph_plumbing_on_cpu(policy, steps):
         _assert_same(fast, generic)
     chunk = env.__dict__["_rollout_graph"][2] if steps > 9 else None
     if chunk is not None:
-        assert chunk.K == 8 and chunk.root["sonar"].shape == (9, 24, 7)
+        assert chunk.K == 8 and chunk.root["sonar"].shape == ((9, 24, 7) if axis == 0 else (24, 9, 7))
+        assert ("action" in chunk.carried) == (policy == "plain")
 
 
 def test_rollout_graph_only_where_it_applies():
