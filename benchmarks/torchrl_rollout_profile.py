@@ -4,9 +4,9 @@
 
 For each N and mode (``chunk``: ``cuda_graph=True``, ``rollout_chunk`` steps a graph;
 ``graph1``: one graph a step, ``rollout_chunk=0``; ``eager``: no graph): the rollout's wall time
-per step (34 steps = 2 chunks of 16 between the eager first and last step; random actions; P1
+per step (66 steps = 2 chunks of 32 between the eager first and last step; random actions; P1
 sensors in ``p1_complex``), the GPU time and kernel count a step from the profiler, and its table
-of a 34-step rollout sorted by CUDA time (and, for N <= 65 536, by host time). A diagnostic for
+of a 66-step rollout sorted by CUDA time (and, for N <= 65 536, by host time). A diagnostic for
 ``BENCHMARKS.md`` "GPU", not a benchmark of record (the profiler adds host time).
 """
 
@@ -18,7 +18,7 @@ import time
 import torch
 from torch.profiler import ProfilerActivity, profile
 
-STEPS = 34
+STEPS = 66
 
 
 def main(argv=None) -> None:
@@ -33,7 +33,7 @@ def main(argv=None) -> None:
         for mode in modes:
             env = WheeledEnv("p1_complex", num_envs=n, device="cuda", max_steps=10**9, start="cycle",
                              jitter=(0.0, 0.0), cuda_graph=mode != "eager")
-            env.rollout_chunk = 16 if mode == "chunk" else 0
+            env.rollout_chunk = 32 if mode == "chunk" else 0
             env.rollout(STEPS, break_when_any_done=False)  # compile, capture
             torch.cuda.synchronize()
             t0 = time.perf_counter()

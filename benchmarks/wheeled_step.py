@@ -204,7 +204,6 @@ def _measure(n, args, peers, layout, noise, device, sync, steps_for):
             cuda_graph=peer.startswith("torchrl_graph"),
         )
         env.rollout_chunk = args.rollout_chunk if peer == "torchrl_graph" else 0
-        env.rollout_stage_axis = args.rollout_stage_axis
         if peer == "torchrl_generic":  # TorchRL's own step + step_mdp + maybe_reset (before fast_mdp)
             from torchrl.envs import EnvBase
 
@@ -261,10 +260,8 @@ def main(argv=None) -> dict:
         "torchrl_graph: cuda_graph=True, chunks of --rollout-chunk steps a graph; torchrl_graph1: "
         "one graph a step; CUDA only)",
     )
-    ap.add_argument("--rollout-chunk", type=int, default=16,
-                    help="steps a CUDA graph for torchrl_graph (env.rollout_chunk, default 16)")
-    ap.add_argument("--rollout-stage-axis", type=int, default=0, choices=(0, 1),
-                    help="torchrl_graph's buffers [chunk, N, ...] (0, default) or [N, chunk, ...] (1)")
+    ap.add_argument("--rollout-chunk", type=int, default=32,
+                    help="steps a CUDA graph for torchrl_graph (env.rollout_chunk, default 32)")
     ap.add_argument(
         "--budget", type=float, default=0.3, help="target seconds per timed run (default 0.3)"
     )

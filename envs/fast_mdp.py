@@ -113,10 +113,11 @@ class FastStepAndReset:
         return tensordict, root
 
     #: The env's ``_reset`` gives the entries of every robot, the reset ones' new and the others'
-    #: unchanged (it touches no robot outside the mask), so the next root's observations and
-    #: done flags are ``_reset``'s as they are, without TorchRL's masked ``where``; and while
+    #: unchanged (it touches no robot outside the mask), its done flags all False; so the next
+    #: root's observations and done flags are ``_reset``'s as they are, without TorchRL's masked
+    #: ``where`` (and a rollout graph keeps the root's done flags as zeros). While
     #: :meth:`_state_views` is on, ``_step`` and ``_reset`` may give views of the simulator's
-    #: state instead of copies.
+    #: state instead of copies (and ``rand_action`` may write the given ``"action"`` in place).
     _reset_gives_all: bool = False
 
     @contextlib.contextmanager
@@ -219,9 +220,10 @@ class FastStepAndReset:
     #: Steps of a rollout replayed from one CUDA graph (``cuda_graph=True``); 0 or 1: one
     #: graph a step, the policy outside it. Each step's entries go to graph-owned buffers
     #: ``[chunk, N, ...]`` (per chunk, one copy a key into the rollout's ``[N, T, ...]``).
-    rollout_chunk: int = 16
-    #: the rollout graph's buffers: ``[chunk, N, ...]`` (0) or ``[N, chunk, ...]`` (1)
-    rollout_stage_axis: int = 0
+    rollout_chunk: int = 32
+    #: the most bytes of a rollout graph's buffers (about two steps of entries a step of the
+    #: chunk); the chunk is cut to fit, and below 2 steps each step replays its own graph
+    rollout_stage_bytes: int = 8 << 30
 
     def rollout(self, max_steps: int, policy=None, callback=None, *, auto_reset: bool = True,
                 break_when_any_done: bool | None = None, tensordict=None, **kwargs) -> TensorDictBase:
@@ -284,11 +286,14 @@ class FastStepAndReset:
             root.update(act(root))
             if t == T - 1:  # TorchRL's last step: env.step, no reset
                 stepped, root = self.step(root), None
-            else:
-                stepped, root = self._fast_step_and_reset(root, graph=False)
+            else:  # without a rollout graph, a graph a step
+                stepped, root = self._fast_step_and_reset(root, graph=chunk is False)
             if out is None:
                 out = stepped.apply(lambda x: x.new_empty((x.shape[0], T, *x.shape[1:])),
                                     batch_size=[*self.batch_size, T])
+                step_bytes = sum(x[:, 0].numel() * x.element_size() for x in out.values(True, True))
+                K = min(K, int(self.rollout_stage_bytes) // max(2 * step_bytes, 1))
+                chunk = False if K < 2 else None
             out[:, t].update_(stepped)
             t += 1
         return out.refine_names(..., "time")
@@ -297,7 +302,7 @@ class FastStepAndReset:
         """The cached :class:`_RolloutChunk` for ``policy`` and this root layout, captured on
         first use; False (after a warning) where the layout or the capture does not allow one."""
         entries = tuple((k, v.shape, v.dtype) for k, v in root.items(include_nested=True, leaves_only=True))
-        layout = (entries, K, int(self.rollout_stage_axis))
+        layout = (entries, K)
         cached = self.__dict__.get("_rollout_graph")
         if cached is not None and cached[0] is policy and cached[1] == layout:
             return cached[2]
@@ -306,8 +311,7 @@ class FastStepAndReset:
             chunk = False  # a nested entry: the eager path keeps TorchRL's layout
         else:
             try:
-                chunk = _RolloutChunk(self, act, root, out.get("next")[:, 0], K, _write_only(policy),
-                                      axis=int(self.rollout_stage_axis))
+                chunk = _RolloutChunk(self, act, root, out.get("next")[:, 0], K, _write_only(policy))
             except Exception as err:  # noqa: BLE001 -- any capture failure: step without it
                 warnings.warn(f"rollout graph: capturing {K} steps with this policy failed ({err!r}); "
                               "the rollout steps one graph at a time", RuntimeWarning, stacklevel=4)
@@ -318,27 +322,30 @@ class FastStepAndReset:
 
 class _RolloutChunk:
     """``K`` steps of a rollout (policy, fused step, masked reset, the next root) captured as
-    one CUDA graph over buffers it owns, a slot a step: ``root[key]`` with ``K + 1`` slots
-    (slot ``k`` the root entries of step ``k``, slot ``K`` the root after the last, carried
-    into slot 0 at the next replay) and ``next[key]`` with ``K``. The slots are the first
-    dimension (``axis=0``, ``[K + 1, N, ...]``: contiguous writes a step, a transposing copy
-    into the rollout a chunk) or the second (``axis=1``, ``[N, K + 1, ...]``: strided writes
-    a step, a block copy a chunk)."""
+    one CUDA graph over buffers it owns, a slot a step: ``root[key] [K + 1, N, ...]`` (slot
+    ``k`` the root entries of step ``k``, slot ``K`` the root after the last, carried into slot
+    0 at the next replay) and ``next[key] [K, N, ...]``: contiguous writes a step, one
+    transposing copy a key and chunk into the rollout's ``[N, T, ...]``. (Slots as the second
+    dimension, strided writes a step and a block copy a chunk, measured slower on an H200:
+    0.27 / 0.42 of the raw step at 65 536 / 1 M robots against 0.32 / 0.63.)"""
 
-    def __init__(self, env, act, root: TensorDictBase, nxt: TensorDictBase, K: int, written=(), axis=0):
-        self.env, self.K, self.axis = env, K, axis
-        N = env.batch_size[0]
+    def __init__(self, env, act, root: TensorDictBase, nxt: TensorDictBase, K: int, written=()):
+        self.env, self.K = env, K
 
         def empty(x, n):
-            shape = (n, *x.shape) if axis == 0 else (N, n, *x.shape[1:])
-            return torch.empty(shape, dtype=x.dtype, device=x.device)
+            return torch.empty((n, *x.shape), dtype=x.dtype, device=x.device)
 
         self.root = {key: empty(v, K + 1) for key, v in root.items()}
         self.next = {key: empty(v, K) for key, v in nxt.items()}
         slot = self.slot
         drop, take = env._fast_mdp_plan()
-        # entries the policy writes without reading: the carried value would be overwritten
-        self.carried = [key for key in self.root if key not in written]
+        # entries the policy writes without reading: the carried value would be overwritten;
+        # after a masked reset that leaves the others as they were, the root's done flags are
+        # all False (the reset robots' by the reset, the others' because they were not done)
+        fixed = set(env.done_keys) if env._reset_gives_all else set()
+        for key in fixed & set(self.root):
+            self.root[key].zero_()
+        self.carried = [key for key in self.root if key not in written and key not in fixed]
         pad = any(key not in take for key in self.carried)
 
         def steps():
@@ -347,7 +354,8 @@ class _RolloutChunk:
             for k in range(K):
                 views = {key: slot(buf, k) for key, buf in self.root.items()}
                 td = TensorDict._new_unsafe(dict(views), batch_size=env.batch_size, device=env.device)
-                td.update(act(td))
+                with env._state_views(env._reset_gives_all):
+                    td.update(act(td))
                 if set(td.keys()) != set(views):
                     raise KeyError(f"the policy's entries changed: {sorted(set(td.keys()) ^ set(views))}")
                 for key, view in views.items():
@@ -367,11 +375,10 @@ class _RolloutChunk:
 
         self.replay = env._capture(steps)[0]
 
-    def slot(self, buf: torch.Tensor, k) -> torch.Tensor:
-        """Slot ``k`` (an int or a slice) of a buffer, ``[N, ...]`` (``[N, len, ...]``)."""
-        if self.axis == 0:
-            return buf[k] if isinstance(k, int) else buf[k].transpose(0, 1)
-        return buf[:, k]
+    @staticmethod
+    def slot(buf: torch.Tensor, k) -> torch.Tensor:
+        """Slot ``k`` of a buffer, ``[N, ...]``; for a slice of slots ``[N, len, ...]``."""
+        return buf[k] if isinstance(k, int) else buf[k].transpose(0, 1)
 
     def run(self, root: TensorDictBase, out: TensorDictBase, t: int) -> TensorDictBase:
         """Steps ``t .. t + K - 1`` from ``root``: replay, then the entries into ``out[:, t:t+K]``;

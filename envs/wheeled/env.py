@@ -130,7 +130,7 @@ def _spec(row: ObservationKey, n: int, device) -> Bounded | Unbounded | Categori
 class WheeledEnv(FastStepAndReset, EnvBase):
     """TorchRL environment over the Warp wheeled-robot simulator (see the module docstring)."""
 
-    _reset_gives_all = True  # a masked reset leaves the other robots' state as it was
+    _reset_gives_all = True  # a masked reset leaves the other robots' state as it was; flags False
 
     def __init__(
         self,
@@ -235,10 +235,14 @@ class WheeledEnv(FastStepAndReset, EnvBase):
         """
         low, high, span = self._action_box
         action = torch.empty(low.shape, dtype=low.dtype, device=low.device).uniform_()
-        action = torch.minimum(torch.maximum(action * span + low, low), high)
+        action = torch.maximum(action * span + low, low)
         if tensordict is None:
-            return TensorDict._new_unsafe({"action": action}, batch_size=self.batch_size, device=self.device)
-        tensordict.set("action", action)
+            return TensorDict._new_unsafe({"action": torch.minimum(action, high)}, batch_size=self.batch_size,
+                                          device=self.device)
+        if self.__dict__.get("_observe_views", False):  # a rollout graph's buffer: write in place
+            torch.minimum(action, high, out=tensordict.get("action"))
+        else:
+            tensordict.set("action", torch.minimum(action, high))
         return tensordict
 
     # ---- EnvBase hooks ------------------------------------------------------------------
@@ -250,13 +254,20 @@ class WheeledEnv(FastStepAndReset, EnvBase):
         if self.stagger and mask is None:
             stagger(self.sim.state, self.max_steps)
         N = self.batch_size[0]
-        false = torch.zeros(N, 1, dtype=torch.bool, device=self.device)
+        if self.__dict__.get("_observe_views", False):  # inside a rollout graph: one shared False
+            false = self.__dict__.get("_false_flags")
+            if false is None:
+                false = self.__dict__["_false_flags"] = torch.zeros(N, 1, dtype=torch.bool, device=self.device)
+            flags = (false, false, false)
+        else:
+            false = torch.zeros(N, 1, dtype=torch.bool, device=self.device)
+            flags = (false, false.clone(), false.clone())
         return TensorDict(
             {
                 **self._observation(),
-                "done": false,
-                "terminated": false.clone(),
-                "truncated": false.clone(),
+                "done": flags[0],
+                "terminated": flags[1],
+                "truncated": flags[2],
             },
             batch_size=self.batch_size,
             device=self.device,

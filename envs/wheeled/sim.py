@@ -363,12 +363,14 @@ def reset(
         device=model.wp_device,
         stream=_stream(model),
     )
+    if poses is None:  # sense the same robots (state._mask is as _active left it)
+        _launch(model, state, state._wp["_control"], "buffer", akey, awp, model.dt, 0)
+        return state
     sel = None if mask is None else state._mask.clone()
-    if poses is not None:
-        _write_pose(model, state, poses, sel)
-        idx = slice(None) if sel is None else sel
-        state.pose[idx, 2] = torch.remainder(state.pose[idx, 2] + torch.pi, 2 * torch.pi) - torch.pi
-        state.mark_pose[idx] = state.pose[idx]
+    _write_pose(model, state, poses, sel)
+    idx = slice(None) if sel is None else sel
+    state.pose[idx, 2] = torch.remainder(state.pose[idx, 2] + torch.pi, 2 * torch.pi) - torch.pi
+    state.mark_pose[idx] = state.pose[idx]
     return sense(model, state, sel)
 
 

@@ -240,8 +240,8 @@ def _plain_policy(td):
 
 
 @pytest.mark.parametrize("policy", [None, "extra", "plain"])
-@pytest.mark.parametrize("steps,axis", [(45, 0), (45, 1), (11, 0)])
-def test_rollout_graph_plumbing_on_cpu(policy, steps, axis):
+@pytest.mark.parametrize("steps", [45, 11])
+def test_rollout_graph_plumbing_on_cpu(policy, steps):
     """The rollout graph's plumbing (an eager first step, chunks of ``rollout_chunk`` steps
     through graph-owned ``[K, N, ...]`` buffers, the carried root, the eager remainder and
     TorchRL's last ``env.step``) gives TorchRL's rollout entry for entry, resets inside the
@@ -251,7 +251,7 @@ def test_rollout_graph_plumbing_on_cpu(policy, steps, axis):
     pol = {None: None, "plain": _plain_policy,
            "extra": TensorDictModule(_TwoOut(), ["sonar"], ["action", "loc"])}[policy]
     env = _wheeled()
-    env.cuda_graph, env.rollout_chunk, env.rollout_stage_axis = True, 8, axis
+    env.cuda_graph, env.rollout_chunk = True, 8
     env._use_graph = lambda: True
     env._capture = _stand_in_capture(env)
     ref = _generic(_wheeled())
@@ -267,7 +267,7 @@ def test_rollout_graph_plumbing_on_cpu(policy, steps, axis):
         _assert_same(fast, generic)
     chunk = env.__dict__["_rollout_graph"][2] if steps > 9 else None
     if chunk is not None:
-        assert chunk.K == 8 and chunk.root["sonar"].shape == ((9, 24, 7) if axis == 0 else (24, 9, 7))
+        assert chunk.K == 8 and chunk.root["sonar"].shape == (9, 24, 7)
         assert ("action" in chunk.carried) == (policy == "plain")
 
 
@@ -289,3 +289,22 @@ def test_rollout_graph_only_where_it_applies():
     env.rollout_chunk = 0
     assert not ok()
     assert not WheeledEnv("p1_complex", num_envs=2, cuda_graph=True)._graph_rollout_ok(40, None, True, False, None, {})
+
+
+def test_rollout_graph_cut_to_its_memory_budget():
+    """A chunk cut to ``rollout_stage_bytes``; below two steps the rollout replays a graph a
+    step; both give TorchRL's rollout."""
+    for budget, chunked in ((2 * 24 * 200 * 5, True), (100, False)):
+        env = _wheeled()
+        env.cuda_graph, env.rollout_chunk, env.rollout_stage_bytes = True, 16, budget
+        env._use_graph = lambda: True
+        env._capture = _stand_in_capture(env)
+        torch.manual_seed(0)
+        fast = env.rollout(40, break_when_any_done=False)
+        assert ("_rollout_graph" in env.__dict__) == chunked
+        assert ("_step_graph" in env.__dict__) == (not chunked)
+        if chunked:
+            assert 2 <= env.__dict__["_rollout_graph"][2].K < 16
+        ref = _generic(_wheeled())
+        torch.manual_seed(0)
+        _assert_same(fast, ref.rollout(40, break_when_any_done=False))
