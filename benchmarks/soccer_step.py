@@ -10,7 +10,10 @@ Compares, in one run and on the same random walking commands:
 * ``envstep`` — ``SoccerEnv`` stepped through TorchRL's ``rand_step`` + ``step_mdp`` (the env
   adapter's overhead, without keeping a trajectory);
 * ``rollout`` — ``SoccerEnv(level="primitive").rollout(T)`` through TorchRL, random actions
-  (TorchRL samples them, steps, and stacks the T steps of observations).
+  (TorchRL samples them, steps, and stacks the T steps of observations);
+* ``rollout_graph`` — the same with ``cuda_graph=True`` (CUDA only): ``--rollout-chunk`` steps,
+  the random actions in them, replayed from one CUDA graph (T a whole number of chunks plus
+  the eager first and last steps).
 
 Each row reports wall-clock and process-CPU-time rates, best of ``--repeats`` runs; with one
 torch thread the CPU-time rate is the per-core rate (the box may be shared: the load average is
@@ -125,6 +128,15 @@ def bench_size(N: int, args, device: torch.device) -> dict:
         env.rollout(2, break_when_any_done=False)
         t = _timeit(lambda: env.rollout(T, break_when_any_done=False), device, args.budget, args.repeats, min_steps=1, max_steps=20)
         row["rollout"] = {"steps": t["steps"] * T, "wall_s": t["wall_s"] / T, "cpu_s": t["cpu_s"] / T, "T": T}
+    if "rollout_graph" in impls and device.type == "cuda":
+        env = SoccerEnv(cfg, num_envs=N, device=device, start="random", cuda_graph=True)
+        env.rollout_chunk = K = args.rollout_chunk
+        T = int(max(2, min(args.rollout_steps, args.rollout_max_bytes // (400 * N))))
+        T = 2 + K * max(1, (T - 2) // K)  # whole chunks between the eager first and last steps
+        env.rollout(T, break_when_any_done=False)  # compile, capture
+        t = _timeit(lambda: env.rollout(T, break_when_any_done=False), device, args.budget, args.repeats, min_steps=1, max_steps=20)
+        row["rollout_graph"] = {"steps": t["steps"] * T, "wall_s": t["wall_s"] / T, "cpu_s": t["cpu_s"] / T, "T": T,
+                                "chunk": bool(env.__dict__.get("_rollout_graph", (None, None, None))[2])}
     for k in list(row):
         if k != "N" and isinstance(row[k], dict) and "wall_s" in row[k]:
             row[k]["rate_wall"] = N / row[k]["wall_s"]
@@ -144,6 +156,7 @@ def main() -> None:
     p.add_argument("--numpy-max", type=int, default=1024, help="largest N for the per-robot NumPy version")
     p.add_argument("--rollout-steps", type=int, default=100, help="rollout length T (TorchRL stacks it)")
     p.add_argument("--rollout-max-bytes", type=float, default=4e9, help="shorten T so the trajectory fits this")
+    p.add_argument("--rollout-chunk", type=int, default=32, help="steps a CUDA graph for rollout_graph (default 32)")
     p.add_argument("--no-noise", action="store_true", help="noise-free world")
     p.add_argument("--cuda-kernels", default="", help="CUDA builds of the step to time in turn, e.g. plain,unroll,fast "
                    "(default: the default build); the last one is reported as 'warp'")
@@ -171,8 +184,8 @@ def main() -> None:
     print(f"soccer_step on {info['device']} ({info['cpu']}), torch threads {info['torch_threads']}, noise {info['noise']}, "
           f"THP_MEM_ALLOC_ENABLE={info['thp_mem_alloc']}, load average {' '.join(f'{x:.2f}' for x in info['loadavg'])}")
     print("robot-steps/s in millions, wall clock (process CPU time in brackets)")
-    head = (f"{'N':>9} {'warp':>16} {'torch':>16} {'numpy':>16} {'envstep':>16} {'rollout':>16} "
-            f"{'warp/torch':>10} {'warp/numpy':>10} {'envstep/warp':>12} {'rollout/warp':>12}")
+    head = (f"{'N':>9} {'warp':>16} {'torch':>16} {'numpy':>16} {'envstep':>16} {'rollout':>16} {'rollout_graph':>16} "
+            f"{'warp/torch':>10} {'warp/numpy':>10} {'envstep/warp':>12} {'rollout/warp':>12} {'graph/warp':>10}")
     print(head)
     def cell(r, k):
         return f"{r[k]['rate_wall'] / 1e6:7.3f} ({r[k]['rate_cpu'] / 1e6:6.3f})" if k in r else f"{'-':>16}"
@@ -182,8 +195,8 @@ def main() -> None:
 
     for r in rows:
         print(f"{r['N']:>9} {cell(r, 'warp')} {cell(r, 'torch')} {cell(r, 'numpy')} {cell(r, 'envstep')} {cell(r, 'rollout')} "
-              f"{ratio(r, 'warp', 'torch'):>10} {ratio(r, 'warp', 'numpy'):>10} {ratio(r, 'envstep', 'warp'):>12} "
-              f"{ratio(r, 'rollout', 'warp'):>12}")
+              f"{cell(r, 'rollout_graph')} {ratio(r, 'warp', 'torch'):>10} {ratio(r, 'warp', 'numpy'):>10} "
+              f"{ratio(r, 'envstep', 'warp'):>12} {ratio(r, 'rollout', 'warp'):>12} {ratio(r, 'rollout_graph', 'warp'):>10}")
     print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
 

@@ -121,9 +121,16 @@ class SoccerEnv(FastStepAndReset, EnvBase):
         device: torch device; the simulator runs there.
         seed: noise/placement seed (default ``config.seed``).
         behaviour_config: thresholds of the scripted behaviours.
+        cuda_graph: on CUDA, replay each step from a captured CUDA graph, and a rollout
+            ``rollout_chunk`` steps at a time with the policy in the graph
+            (:class:`~fuzzyrl.envs.fast_mdp.FastStepAndReset`; off by default: the graph fixes
+            the Python numbers of the step until ``env.release_graph()``).
     """
 
     metadata = {"autoreset_mode": "none (TorchRL _reset masks)"}
+
+    # _reset_gives_all stays False: _reset gives steps = 0 to every robot, and a field of
+    # several robots resets them all
 
     def __init__(
         self,
@@ -140,6 +147,7 @@ class SoccerEnv(FastStepAndReset, EnvBase):
         seed: int | None = None,
         behaviour_config: BehaviourConfig | None = None,
         flat_observation: bool | str = False,
+        cuda_graph: bool = False,
     ):
         if level not in LEVELS:
             raise ValueError(f"level: {level!r} is not one of {', '.join(LEVELS)}")
@@ -151,6 +159,7 @@ class SoccerEnv(FastStepAndReset, EnvBase):
             sim.reset()
         super().__init__(device=device, batch_size=torch.Size([sim.num_robots]))
         self.sim = sim
+        self.cuda_graph = bool(cuda_graph)
         self.level = level
         self.start = start if isinstance(start, (str, Start)) else list(start)
         self.jitter = float(jitter)

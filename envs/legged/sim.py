@@ -91,9 +91,6 @@ class SoccerSim:
         self.config = copy.deepcopy(config) if config is not None else SoccerConfig()
         self.device = torch_device(device)
         self._wp_device = warp_device(self.device)
-        self._stream = None
-        if self.device.type == "cuda":
-            self._stream = wp.stream_from_torch(torch.cuda.current_stream(self.device))
         self.num_fields = int(num_fields)
         self.robots_per_field = self.config.robots_per_field
         self.num_robots = self.num_fields * self.robots_per_field
@@ -179,6 +176,14 @@ class SoccerSim:
         self._rebuild()
 
     # ------------------------------------------------------------------ masks
+    @property
+    def _stream(self):
+        """Warp stream of torch's current CUDA stream (None on the CPU): launches stay ordered
+        with torch's work and go into a CUDA graph being captured on it."""
+        if self.device.type != "cuda":
+            return None
+        return self._wp.stream_from_torch(torch.cuda.current_stream(self.device))
+
     def _field_mask(self, mask: torch.Tensor | None) -> torch.Tensor:
         """Robot mask [N] (or field mask [F]) -> int32 field mask [F] in the shared buffer."""
         if mask is None:

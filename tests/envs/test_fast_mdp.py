@@ -308,3 +308,46 @@ def test_rollout_graph_cut_to_its_memory_budget():
         ref = _generic(_wheeled())
         torch.manual_seed(0)
         _assert_same(fast, ref.rollout(40, break_when_any_done=False))
+
+
+@pytest.mark.parametrize("per_field", [1, 2])
+def test_soccer_rollout_graph_plumbing_on_cpu(per_field):
+    """The soccer env through the rollout graph's plumbing (stand-in capture): TorchRL's
+    rollout entry for entry, with goals and timeouts inside the chunks (its ``_reset`` gives
+    ``steps`` 0 to every robot and resets a whole field, so TorchRL's masked where is kept)."""
+    cfg = dataclasses.replace(SoccerConfig(), max_steps=13, robots_per_field=per_field)
+    make = lambda: SoccerEnv(cfg, num_envs=16)  # noqa: E731
+    env = make()
+    assert not env._reset_gives_all
+    env.cuda_graph, env.rollout_chunk = True, 8
+    env._use_graph = lambda: True
+    env._capture = _stand_in_capture(env)
+    torch.manual_seed(0)
+    fast = env.rollout(45, break_when_any_done=False)
+    assert "_rollout_graph" in env.__dict__
+    torch.manual_seed(0)
+    generic = _generic(make()).rollout(45, break_when_any_done=False)
+    assert int(generic["next", "done"].sum()) >= 16
+    _assert_same(fast, generic)
+
+
+@pytest.mark.gpu
+@pytest.mark.parametrize("level", ["primitive", "behaviour"])
+def test_soccer_cuda_graph_rollout_equals_launches(level):
+    """On CUDA: the soccer rollout from graphs of ``rollout_chunk`` steps, a graph a step,
+    launched and through TorchRL's own path, entry for entry."""
+    if not torch.cuda.is_available():
+        pytest.skip("no CUDA device")
+    cfg = dataclasses.replace(SoccerConfig(), max_steps=13, behaviour_max_steps=5)
+    outs = {}
+    for mode in ("chunk", "graph", "launch", "generic"):
+        env = SoccerEnv(cfg, num_envs=256, level=level, device="cuda", cuda_graph=mode in ("chunk", "graph"))
+        env.rollout_chunk = 16 if mode == "chunk" else 0
+        if mode == "generic":
+            _generic(env)
+        torch.manual_seed(0)
+        outs[mode] = env.rollout(40, break_when_any_done=False)
+        assert ("_rollout_graph" in env.__dict__) == (mode == "chunk")
+    assert int(outs["generic"]["next", "done"].sum()) >= 256
+    for mode in ("chunk", "graph", "launch"):
+        _assert_same(outs[mode], outs["generic"])
