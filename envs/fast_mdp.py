@@ -28,6 +28,12 @@ On CUDA the "any robot done?" test, a host sync, is skipped: the masked reset ru
 (robots outside the mask are untouched, so the values are the same) and the host queues the next
 step without waiting for the GPU.
 
+With ``env.cuda_graph = True`` on CUDA each step replays one CUDA graph, and
+:meth:`FastStepAndReset.rollout` (``break_when_any_done=False`` from a fresh reset) replays
+:attr:`~FastStepAndReset.rollout_chunk` steps at a time from one graph with the policy in it
+(:class:`_RolloutChunk`): the host launches a graph and copies a key a chunk instead of doing
+TorchRL's per-step work; the entries are the same, entry for entry.
+
 Anything outside that case takes TorchRL's own path, unchanged: a lazily stacked or nested-key
 layout, ``"_step"`` partial steps, a preset ``"next"``, ``run_type_checks``, a post-step hook,
 native auto-reset, ``env.compile()``, a TensorDict on another device.

@@ -61,15 +61,17 @@ Arguments
     ``preset``, ``task``, ``robot``, ``layout``, ``dt``, ``max_steps``, ``seed``, ``noise``,
     ``start``, ``jitter``, ``stagger``, ``flat_observation``, ``map_id``, ``device``,
     ``cuda_graph`` (on CUDA, replay each step -- simulator, task, masked reset, observations --
-    from one captured CUDA graph: :class:`~fuzzyrl.envs.fast_mdp.FastStepAndReset`; off by
-    default: on an H100 a rollout ran 2.6-2.8x faster with it at 4 096-65 536 robots and the
-    same at 1 M, but the graph fixes the Python numbers of the step, such as ``max_steps``,
-    until ``env.release_graph()``).
+    from one captured CUDA graph, and ``env.rollout(T, policy, break_when_any_done=False)``
+    ``env.rollout_chunk`` (32) steps at a time with the policy in the graph:
+    :class:`~fuzzyrl.envs.fast_mdp.FastStepAndReset`; off by default: the graph fixes the
+    Python numbers of the step, such as ``max_steps``, until ``env.release_graph()``, and the
+    policy must be capturable. On an H100 the P1 rollout ran 2.4-3.3x faster than one graph a
+    step at 4 096-65 536 robots and 2.6x at 1 M; 0.35-0.37 and 0.59-0.60 of the raw step).
 
 Speed
     ``env.rollout`` and TorchRL collectors step through a fused ``step_and_maybe_reset``
     (:mod:`~fuzzyrl.envs.fast_mdp`) that gives TorchRL's entries without its generic per-step
-    bookkeeping.
+    bookkeeping; with ``cuda_graph`` a rollout runs as graphs of many steps (above).
 
 Version history
     v0: first version. 2026-12-22: default starts ``"random"`` with jitter (0.05, 0.3) (were
