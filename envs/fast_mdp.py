@@ -355,8 +355,7 @@ class _RolloutChunk:
         pad = any(key not in take for key in self.carried)
 
         def steps():
-            for key in self.carried:
-                slot(self.root[key], 0).copy_(slot(self.root[key], K))
+            _copy_all([(slot(self.root[key], 0), slot(self.root[key], K)) for key in self.carried])
             for k in range(K):
                 views = {key: slot(buf, k) for key, buf in self.root.items()}
                 td = TensorDict._new_unsafe(dict(views), batch_size=env.batch_size, device=env.device)
@@ -370,13 +369,11 @@ class _RolloutChunk:
                         view.copy_(value)
 
                 def record(nxt_vals, k=k):
-                    for key, buf in self.next.items():
-                        slot(buf, k).copy_(nxt_vals[key])
+                    _copy_all([(slot(buf, k), nxt_vals[key]) for key, buf in self.next.items()])
 
                 _, *rest = env._fused_step(td, take, True, record=record, pad=pad)
                 new_root = _next_root(td, drop, *rest)
-                for key in self.carried:
-                    slot(self.root[key], k + 1).copy_(new_root[key])
+                _copy_all([(slot(self.root[key], k + 1), new_root[key]) for key in self.carried])
             return ()
 
         self.replay = env._capture(steps)[0]
@@ -403,6 +400,22 @@ class _RolloutChunk:
             nxt._get_str(key, None)[:, span].copy_(slot(buf, slice(0, K)))
         return TensorDict._new_unsafe({key: slot(buf, K) for key, buf in self.root.items()},
                                       batch_size=self.env.batch_size, device=self.env.device)
+
+
+def _copy_all(pairs) -> None:
+    """``dst.copy_(src)`` for each pair: the dense pairs of one dtype and one layout in a single
+    ``torch._foreach_copy_`` (one kernel on CUDA instead of one each), the others one by one."""
+    groups: dict = {}
+    for dst, src in pairs:
+        if src.dtype == dst.dtype and src.is_contiguous() and dst.is_contiguous():
+            groups.setdefault(dst.dtype, []).append((dst, src))
+        else:
+            dst.copy_(src)
+    for group in groups.values():
+        if len(group) == 1:
+            group[0][0].copy_(group[0][1])
+        else:
+            torch._foreach_copy_([d for d, _ in group], [s for _, s in group])
 
 
 def _write_only(policy) -> frozenset:

@@ -232,19 +232,19 @@ class WheeledEnv(FastStepAndReset, EnvBase):
         """Uniform random wheel speeds within the action bounds, written to ``"action"``.
 
         The same numbers as the spec's generic sampler (``uniform_() * (high - low) + low``,
-        clipped to the bounds, from torch's generator) in three tensor ops: TorchRL's
+        clipped to the bounds, from torch's generator) in four tensor ops: TorchRL's
         ``rollout`` without a policy calls this every step.
         """
         low, high, span = self._action_box
         action = torch.empty(low.shape, dtype=low.dtype, device=low.device).uniform_()
-        action = torch.maximum(action * span + low, low)
+        action = action * span + low  # clamp(x, low, high) = minimum(maximum(x, low), high)
         if tensordict is None:
-            return TensorDict._new_unsafe({"action": torch.minimum(action, high)}, batch_size=self.batch_size,
+            return TensorDict._new_unsafe({"action": torch.clamp(action, low, high)}, batch_size=self.batch_size,
                                           device=self.device)
         if self.__dict__.get("_observe_views", False):  # a rollout graph's buffer: write in place
-            torch.minimum(action, high, out=tensordict.get("action"))
+            torch.clamp(action, low, high, out=tensordict.get("action"))
         else:
-            tensordict.set("action", torch.minimum(action, high))
+            tensordict.set("action", torch.clamp(action, low, high))
         return tensordict
 
     # ---- EnvBase hooks ------------------------------------------------------------------

@@ -65,12 +65,10 @@ class MazeEscapeTask(Task):
 
     def evaluate(self, model: Model, state: State):
         d = state.wheel.mean(dim=1) * model.dt  # executed wheel speeds: contact-cut travel
-        reward = (
-            self.progress_weight * d
-            - self.collision_penalty * state.bumper.float()
-            + self.escape_bonus * state.escaped.float()
-        )
-        terminated = state.escaped | (state.bumper & self.terminate_on_collision)
+        progress = d if self.progress_weight == 1.0 else self.progress_weight * d  # 1 * d is d
+        reward = progress - _weighted(state.bumper, self.collision_penalty) + _weighted(state.escaped, self.escape_bonus)
+        hit = state.bumper if self.terminate_on_collision else torch.zeros_like(state.bumper)
+        terminated = state.escaped | hit
         return reward, terminated
 
 
@@ -138,6 +136,12 @@ class WallFollowTask(Task):
     def evaluate(self, model: Model, state: State):
         d = self.wall_distance(model, state)
         outside = (d < self.band[0]) | (d > self.band[1])
-        reward = outside.float() * self.outside_reward
+        reward = _weighted(outside, self.outside_reward)
         terminated = state.bumper & self.terminate_on_collision
         return reward, terminated
+
+
+def _weighted(flag: torch.Tensor, weight: float) -> torch.Tensor:
+    """``weight * flag.float()`` ``[N]`` float32 in one kernel instead of two: ``weight`` where
+    the flag is set, ``weight * 0`` (the same signed zero, or NaN for an infinite weight) where not."""
+    return torch.where(flag, weight, weight * 0.0)

@@ -192,3 +192,33 @@ def test_readme_example(tmp_path):
     print(rollout["next", "sonar"].shape)  # [8, 200, 7] metres
     env.save_trajectory_png(tmp_path / "p1_random.png", rollout, robots=4)
     assert rollout["next", "sonar"].shape == (8, 200, 7) and (tmp_path / "p1_random.png").is_file()
+
+
+@pytest.mark.parametrize("preset", ["p1", "p4"])
+def test_rand_action_is_the_spec_sampler(preset):
+    """``rand_action``'s shortcut draws the numbers of the action spec's own sampler, into a
+    new entry, and in place into a given one while the rollout graph's views are on."""
+    env = WheeledEnv("p1_complex" if preset == "p1" else "p4_room", num_envs=64, preset=preset)
+    torch.manual_seed(3)
+    want = env.action_spec.rand()
+    torch.manual_seed(3)
+    assert torch.equal(env.rand_action()["action"], want)
+    td = env.reset()
+    buf = torch.zeros_like(want)
+    td.set("action", buf)
+    torch.manual_seed(3)
+    with env._state_views(True):
+        env.rand_action(td)
+    assert td.get("action") is buf and torch.equal(buf, want)
+
+
+@pytest.mark.parametrize("w", [1.0, 0.0, -0.0, 10.0, -1.0, 0.1, 3.0e38, float("inf"), float("-inf"), float("nan")])
+def test_task_weights_in_one_kernel_equal_the_product(w):
+    """The tasks' ``weight * flag.float()`` as one ``where``: the same float32 bits (signed
+    zeros, infinities, NaN) for every weight."""
+    from fuzzyrl.envs.wheeled.tasks import _weighted
+
+    flag = torch.rand(512, generator=torch.Generator().manual_seed(0)) < 0.5
+    got, want = _weighted(flag, w), w * flag.float()
+    assert got.dtype == want.dtype == torch.float32
+    assert torch.equal(got.view(torch.int32), want.view(torch.int32))
