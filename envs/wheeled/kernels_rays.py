@@ -202,7 +202,8 @@ def noise_tiled_kernel(block: int = 128):
     global loads and stores are whole rows of neighbouring robots. The thread-per-robot kernel
     reads and writes ``ranges[i, j]`` for its own i: at P4's 193 sensors a warp's 32 accesses
     then fall in 32 cache lines 772 B apart (one H100, 1 M robots: 4.45 ms a step, 40 % of it;
-    this kernel 2.03 ms).
+    this kernel 2.03 ms; 1.76 ms with each tile's draws made before its stores: ncu read the
+    kernel as waiting on its noise-table loads, one after each barrier).
 
     Launch with ``wp.launch_tiled(..., dim=ceil(N / block), block_dim=block)``, the inputs of
     :data:`noise_kernel` and then ``state.ranges`` (a tile cannot be stored through a struct).
@@ -232,11 +233,16 @@ def noise_tiled_kernel(block: int = 128):
         S = sensors.count
         for c0 in range(0, S, C):
             t = wp.tile_load(ranges, shape=(B, C), offset=(i0, c0), storage="shared")
+            # the tile's draws first, in sensor order: their table reads overlap (no barrier
+            # between them); draws past the last sensor come after every used one
+            nz = wp.vector(dtype=float, length=C)
+            for q in range(C):
+                nz[q] = table_normal(wp.randf(rng), ntab)
             for q in range(C):
                 j = c0 + q
                 out = float(0.0)
                 if on and j < S:
-                    out = noisy_reading(t[lane, q], sensors.par[j], table_normal(wp.randf(rng), ntab))
+                    out = noisy_reading(t[lane, q], sensors.par[j], nz[q])
                 # each thread writes its own row; the scatter syncs the block, so the store below
                 # (which copies other threads' rows) sees every write
                 wp.tile_scatter_masked(t, lane, q, out, on and j < S)

@@ -105,7 +105,9 @@ def cuda_variant(model: Model) -> str:
     at 1 M robots, H100, ``rays4_rcp/64x8`` 9.29e7, ``split_rcp`` 9.67e7, ``split_rcp/128x8``
     9.97e7 (thread-per-robot noise); H200, with the shared-memory noise, 1.04e8 / 1.15e8 /
     1.21e8; H100 again, noise tiles of 31 columns: ``rays4_rcp/64x8`` 9.30e7, ``split_rcp/128x8``
-    1.27e8. P1 at 16.8 M, H200: ``split_rcp/128x4`` 7.6e8 against ``baked_rcp/128x4`` 1.88e9.
+    1.27e8; sixth run, the noise draws of a tile before its stores: 1.31e8 (1.27e8 before, same
+    card and command, alternating). P1 at 16.8 M, H200: ``split_rcp/128x4`` 7.6e8 against
+    ``baked_rcp/128x4`` 1.88e9.
     """
     env = os.environ.get(CUDA_KERNEL_ENV)
     if env:
