@@ -328,31 +328,36 @@ class FastStepAndReset:
 
 class _RolloutChunk:
     """``K`` steps of a rollout (policy, fused step, masked reset, the next root) captured as
-    one CUDA graph over buffers it owns, a slot a step (:class:`_Slots`): ``root`` with
-    ``K + 1`` slots (slot ``k`` the root entries of step ``k``, slot ``K`` the root after the
-    last, carried into slot 0 at the next replay) and ``next`` with ``K``: contiguous writes a
-    step, one transposing copy a key and chunk into the rollout's ``[N, T, ...]``. (Slots as the
-    second dimension, strided writes a step and a block copy a chunk, measured slower on an
-    H200: 0.27 / 0.42 of the raw step at 65 536 / 1 M robots against 0.32 / 0.63.)"""
+    one CUDA graph over buffers it owns, a slot a step: ``root[key] [K + 1, N, ...]`` (slot
+    ``k`` the root entries of step ``k``, slot ``K`` the root after the last, carried into slot
+    0 at the next replay) and ``next[key] [K, N, ...]``: contiguous writes a step, one
+    transposing copy a key and chunk into the rollout's ``[N, T, ...]``. (Slots as the second
+    dimension, strided writes a step and a block copy a chunk, measured slower on an H200:
+    0.27 / 0.42 of the raw step at 65 536 / 1 M robots against 0.32 / 0.63.)"""
 
     def __init__(self, env, act, root: TensorDictBase, nxt: TensorDictBase, K: int, written=()):
         self.env, self.K = env, K
+
+        def empty(x, n):
+            return torch.empty((n, *x.shape), dtype=x.dtype, device=x.device)
+
+        self.root = {key: empty(v, K + 1) for key, v in root.items()}
+        self.next = {key: empty(v, K) for key, v in nxt.items()}
+        slot = self.slot
         drop, take = env._fast_mdp_plan()
         # entries the policy writes without reading: the carried value would be overwritten;
         # after a masked reset that leaves the others as they were, the root's done flags are
         # all False (the reset robots' by the reset, the others' because they were not done)
         fixed = set(env.done_keys) if env._reset_gives_all else set()
-        self.carried = [key for key in root.keys() if key not in written and key not in fixed]
+        for key in fixed & set(self.root):
+            self.root[key].zero_()
+        self.carried = [key for key in self.root if key not in written and key not in fixed]
         pad = any(key not in take for key in self.carried)
-        self.root = _Slots(dict(root.items()), K + 1, grouped=self.carried)
-        self.next = _Slots(dict(nxt.items()), K, grouped=list(nxt.keys()))
-        for key in fixed & set(self.root.views):
-            self.root.views[key].zero_()
 
         def steps():
-            self.root.copy_slot(0, K)
+            _copy_all([(slot(self.root[key], 0), slot(self.root[key], K)) for key in self.carried])
             for k in range(K):
-                views = self.root.slot(k)
+                views = {key: slot(buf, k) for key, buf in self.root.items()}
                 td = TensorDict._new_unsafe(dict(views), batch_size=env.batch_size, device=env.device)
                 with env._state_views(env._reset_gives_all):
                     td.update(act(td))
@@ -362,71 +367,55 @@ class _RolloutChunk:
                     value = td._get_str(key, None)
                     if value is not view:
                         view.copy_(value)
-                _, *rest = env._fused_step(td, take, True, record=lambda v, k=k: self.next.write(k, v), pad=pad)
-                self.root.write(k + 1, _next_root(td, drop, *rest))
+
+                def record(nxt_vals, k=k):
+                    _copy_all([(slot(buf, k), nxt_vals[key]) for key, buf in self.next.items()])
+
+                _, *rest = env._fused_step(td, take, True, record=record, pad=pad)
+                new_root = _next_root(td, drop, *rest)
+                _copy_all([(slot(self.root[key], k + 1), new_root[key]) for key in self.carried])
             return ()
 
         self.replay = env._capture(steps)[0]
 
+    @staticmethod
+    def slot(buf: torch.Tensor, k) -> torch.Tensor:
+        """Slot ``k`` of a buffer, ``[N, ...]``; for a slice of slots ``[N, len, ...]``."""
+        return buf[k] if isinstance(k, int) else buf[k].transpose(0, 1)
+
     def run(self, root: TensorDictBase, out: TensorDictBase, t: int) -> TensorDictBase:
         """Steps ``t .. t + K - 1`` from ``root``: replay, then the entries into ``out[:, t:t+K]``;
         the next root (views of slot ``K``, valid until the next replay)."""
-        K = self.K
-        carry = self.root.slot(K)
+        K, slot = self.K, self.slot
         for key in self.carried:
-            value = root._get_str(key, None)
-            if value.data_ptr() != carry[key].data_ptr():  # not already the carry slot
-                carry[key].copy_(value)
+            carry, value = slot(self.root[key], K), root._get_str(key, None)
+            if value.data_ptr() != carry.data_ptr():  # not already the carry slot
+                carry.copy_(value)
         self.replay()
         span = slice(t, t + K)
         nxt = out._get_str("next", None)
-        for dst, slots in ((out, self.root), (nxt, self.next)):
-            for key, view in slots.views.items():
-                dst._get_str(key, None)[:, span].copy_(view[:K].transpose(0, 1))
-        return TensorDict._new_unsafe(carry, batch_size=self.env.batch_size, device=self.env.device)
+        for key, buf in self.root.items():
+            out._get_str(key, None)[:, span].copy_(slot(buf, slice(0, K)))
+        for key, buf in self.next.items():
+            nxt._get_str(key, None)[:, span].copy_(slot(buf, slice(0, K)))
+        return TensorDict._new_unsafe({key: slot(buf, K) for key, buf in self.root.items()},
+                                      batch_size=self.env.batch_size, device=self.env.device)
 
 
-class _Slots:
-    """``n`` slots of some entries, ``views[key] [n, N, ...]``. The ``grouped`` entries of one
-    dtype share one buffer ``[n, N, D]`` (their columns side by side), so that one ``torch.cat``
-    writes a slot of all of them (one kernel on CUDA, where a copy each cost a kernel and a gap
-    each in the graph); every other entry has a buffer of its own."""
-
-    def __init__(self, samples: dict, n: int, grouped):
-        self.views, self.groups = {}, []
-        by_dtype: dict = {}
-        for key, v in samples.items():
-            if key in grouped:
-                by_dtype.setdefault(v.dtype, []).append(key)
-            else:
-                self.views[key] = torch.empty((n, *v.shape), dtype=v.dtype, device=v.device)
-        for dtype, keys in by_dtype.items():
-            first = samples[keys[0]]
-            widths = [samples[key][0].numel() for key in keys]
-            data = torch.empty((n, first.shape[0], sum(widths)), dtype=dtype, device=first.device)
-            col = 0
-            for key, w in zip(keys, widths):
-                self.views[key] = data[:, :, col : col + w].view(n, *samples[key].shape)
-                col += w
-            self.groups.append((data, keys))
-
-    def slot(self, k: int) -> dict:
-        """``{key: [N, ...]}`` views of slot ``k``."""
-        return {key: view[k] for key, view in self.views.items()}
-
-    def write(self, k: int, values: dict) -> None:
-        """Slot ``k`` of the grouped entries := ``values`` (a cat a dtype)."""
-        for data, keys in self.groups:
-            if len(keys) == 1:
-                self.views[keys[0]][k].copy_(values[keys[0]])
-            else:  # contiguous inputs: one kernel for the group (strided ones are copied first)
-                parts = [values[key].reshape(data.shape[1], -1).contiguous() for key in keys]
-                torch.cat(parts, dim=1, out=data[k])
-
-    def copy_slot(self, dst: int, src: int) -> None:
-        """Slot ``dst`` of the grouped entries := slot ``src`` (a copy a dtype)."""
-        for data, _ in self.groups:
-            data[dst].copy_(data[src])
+def _copy_all(pairs) -> None:
+    """``dst.copy_(src)`` for each pair: the dense pairs of one dtype and one layout in a single
+    ``torch._foreach_copy_`` (one kernel on CUDA instead of one each), the others one by one."""
+    groups: dict = {}
+    for dst, src in pairs:
+        if src.dtype == dst.dtype and src.is_contiguous() and dst.is_contiguous():
+            groups.setdefault(dst.dtype, []).append((dst, src))
+        else:
+            dst.copy_(src)
+    for group in groups.values():
+        if len(group) == 1:
+            group[0][0].copy_(group[0][1])
+        else:
+            torch._foreach_copy_([d for d, _ in group], [s for _, s in group])
 
 
 def _write_only(policy) -> frozenset:

@@ -267,7 +267,7 @@ def test_rollout_graph_plumbing_on_cpu(policy, steps):
         _assert_same(fast, generic)
     chunk = env.__dict__["_rollout_graph"][2] if steps > 9 else None
     if chunk is not None:
-        assert chunk.K == 8 and chunk.root.views["sonar"].shape == (9, 24, 7)
+        assert chunk.K == 8 and chunk.root["sonar"].shape == (9, 24, 7)
         assert ("action" in chunk.carried) == (policy == "plain")
 
 
