@@ -18,6 +18,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from ..fast_mdp import FastStepAndReset
+from ..rollout_graph import GraphRollout
 from .behaviours import P2_BEHAVIOURS, BehaviourConfig, behaviour_ids
 from .config import SoccerConfig
 from .plays import Start
@@ -54,7 +55,7 @@ def _fields(num_envs: int | None, num_fields: int | None, robots_per_field: int)
     return int(num_envs) // robots_per_field
 
 
-class SoccerEnv(FastStepAndReset, EnvBase):
+class SoccerEnv(GraphRollout, FastStepAndReset, EnvBase):
     """Batched legged-robot soccer (RoboCup legged league, Aibo-like quadrupeds) as a TorchRL env.
 
     **Description.** ``num_envs`` robots step together (batch size N), on ``num_envs /
@@ -123,8 +124,8 @@ class SoccerEnv(FastStepAndReset, EnvBase):
         behaviour_config: thresholds of the scripted behaviours.
         cuda_graph: on CUDA, replay each step from a captured CUDA graph, and a rollout
             ``rollout_chunk`` steps at a time with the policy in the graph
-            (:class:`~fuzzyrl.envs.fast_mdp.FastStepAndReset`; off by default: the graph fixes
-            the Python numbers of the step until ``env.release_graph()``).
+            (:mod:`~fuzzyrl.envs.fast_mdp`, :mod:`~fuzzyrl.envs.rollout_graph`; off by default:
+            the graph fixes the Python numbers of the step until ``env.release_graph()``).
     """
 
     metadata = {"autoreset_mode": "none (TorchRL _reset masks)"}

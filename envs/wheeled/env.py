@@ -63,9 +63,9 @@ Arguments
     ``cuda_graph`` (on CUDA, replay each step -- simulator, task, masked reset, observations --
     from one captured CUDA graph, and ``env.rollout(T, policy, break_when_any_done=False)``
     ``env.rollout_chunk`` (32) steps at a time with the policy in the graph:
-    :class:`~fuzzyrl.envs.fast_mdp.FastStepAndReset`; off by default: the graph fixes the
-    Python numbers of the step, such as ``max_steps``, until ``env.release_graph()``, and the
-    policy must be capturable. On an H100 the P1 rollout ran 1.8-2.7x faster than one graph a
+    :mod:`~fuzzyrl.envs.fast_mdp`, :mod:`~fuzzyrl.envs.rollout_graph`; off by default: the
+    graph fixes the Python numbers of the step, such as ``max_steps``, until
+    ``env.release_graph()``, and the policy must be capturable. On an H100 the P1 rollout ran 1.8-2.7x faster than one graph a
     step at 4 096-1 M robots: 0.37-0.39 of the raw step at 65 536, 0.50 at 262 144, 0.60 at 1 M).
 
 Speed
@@ -94,6 +94,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from ..fast_mdp import FastStepAndReset
+from ..rollout_graph import GraphRollout
 from .maps import Map
 from .robot import RobotConfig, SensorLayout
 from .sim import ENV_JITTER, ENV_START, WheeledSim, stagger
@@ -129,7 +130,7 @@ def _spec(row: ObservationKey, n: int, device) -> Bounded | Unbounded | Categori
     return Bounded(low=low, high=high, shape=shape, dtype=row.dtype, device=device)
 
 
-class WheeledEnv(FastStepAndReset, EnvBase):
+class WheeledEnv(GraphRollout, FastStepAndReset, EnvBase):
     """TorchRL environment over the Warp wheeled-robot simulator (see the module docstring)."""
 
     _reset_gives_all = True  # a masked reset leaves the other robots' state as it was; flags False
