@@ -206,6 +206,8 @@ class WheeledEnv(GraphRollout, FastStepAndReset, EnvBase):
         low, high = self.action_spec.space.low, self.action_spec.space.high
         self._action_box = (low, high, high - low)
         self.reward_spec = Unbounded(shape=(N, 1), dtype=torch.float32, device=dev)
+        # done flags of a reset inside a rollout graph (never written; made here, not while capturing)
+        self.__dict__["_false_flags"] = torch.zeros(N, 1, dtype=torch.bool, device=dev)
         self.done_spec = Composite(
             done=Categorical(2, shape=(N, 1), dtype=torch.bool, device=dev),
             terminated=Categorical(2, shape=(N, 1), dtype=torch.bool, device=dev),
@@ -258,9 +260,7 @@ class WheeledEnv(GraphRollout, FastStepAndReset, EnvBase):
             stagger(self.sim.state, self.max_steps)
         N = self.batch_size[0]
         if self.__dict__.get("_observe_views", False):  # inside a rollout graph: one shared False
-            false = self.__dict__.get("_false_flags")
-            if false is None:
-                false = self.__dict__["_false_flags"] = torch.zeros(N, 1, dtype=torch.bool, device=self.device)
+            false = self.__dict__["_false_flags"]
             flags = (false, false, false)
         else:
             false = torch.zeros(N, 1, dtype=torch.bool, device=self.device)
