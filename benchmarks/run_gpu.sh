@@ -28,10 +28,10 @@ run wheeled_p4 200 python3 benchmarks/wheeled_step.py --device cuda --preset p4 
 # where a split step's time goes (each launch alone, as a graph), P4 and soccer
 run phases_p4 200 python3 benchmarks/step_phases.py --sim wheeled --preset p4 --n 1048576 --builds rays4_rcp/64x8,split_rcp/128x8 --json
 run phases_soccer 240 python3 benchmarks/step_phases.py --sim soccer --n 4194304 --builds plain,split/128x4 --json
-run wheeled_rollout 120 python3 benchmarks/wheeled_step.py --device cuda --sizes 4096,65536,1048576 --peers warp,torchrl,torchrl_graph1,torchrl_graph --json
+run wheeled_rollout 200 python3 benchmarks/wheeled_step.py --device cuda --sizes 4096,65536,1048576 --peers warp,torchrl,torchrl_graph1,torchrl_graph --json
 # soccer: compiling each CUDA build of the big step takes tens of seconds; 16.8 M fields need ~2 min
 run soccer_gpu 300 python3 benchmarks/soccer_step.py --device cuda --sizes 4194304,16777216 --impls warp --cuda-kernels plain,split/128x4,split/128x6 --budget 1.0 --repeats 2 --warmup 20 --json
-run soccer_rollout 150 python3 benchmarks/soccer_step.py --device cuda --sizes 4096,65536,1048576 --impls warp,rollout,rollout_graph --rollout-max-bytes 2e10 --budget 1.0 --repeats 2 --json
+run soccer_rollout 240 python3 benchmarks/soccer_step.py --device cuda --sizes 4096,65536,1048576 --impls warp,rollout,rollout_graph --rollout-max-bytes 2e10 --budget 1.0 --repeats 2 --json
 run fuzzy_gpu 120 python3 benchmarks/fuzzy_inference.py --device cuda --json
 run p1_learner 120 python3 benchmarks/p1_learning.py --device cuda --sizes 1024,16384 --steps 100 --json
 cat "$OUT/gpu.txt"
