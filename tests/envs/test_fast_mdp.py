@@ -9,6 +9,7 @@ are short-episode settings so that robots reset inside them.
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import pytest
 import torch
@@ -351,3 +352,29 @@ def test_soccer_cuda_graph_rollout_equals_launches(level):
     assert int(outs["generic"]["next", "done"].sum()) >= 256
     for mode in ("chunk", "graph", "launch"):
         _assert_same(outs[mode], outs["generic"])
+
+
+def test_rollout_graph_capture_failure_falls_back_with_a_warning():
+    """A policy that cannot be captured: a warning names the failure, the rollout goes on one
+    graph a step (the stand-in capture here fails for the rollout graph only) and gives
+    TorchRL's entries; the failure is remembered for that policy."""
+    env = _wheeled()
+    env.cuda_graph, env.rollout_chunk = True, 8
+    env._use_graph = lambda: True
+    stand_in = _stand_in_capture(env)
+
+    def capture(fn):
+        if fn.__name__ == "steps":
+            raise RuntimeError("operation not permitted when stream is capturing")
+        return stand_in(fn)
+
+    env._capture = capture
+    torch.manual_seed(0)
+    with pytest.warns(RuntimeWarning, match="rollout graph: capturing 8 steps"):
+        fast = env.rollout(40, break_when_any_done=False)
+    assert env.__dict__["_rollout_graph"][2] is False and "_step_graph" in env.__dict__
+    torch.manual_seed(0)
+    _assert_same(fast, _generic(_wheeled()).rollout(40, break_when_any_done=False))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        env.rollout(20, break_when_any_done=False)  # no second try, no second warning
