@@ -127,7 +127,7 @@ class GraphRollout:
             chunk = False  # a nested entry: the eager path keeps TorchRL's layout
         else:
             try:
-                chunk = _RolloutChunk(self, act, root, out.get("next")[:, 0], K, _write_only(policy))
+                chunk = _RolloutChunk(self, act, root, out.get("next")[:, 0], K, _write_only(policy, self.action_keys))
             except Exception as err:  # noqa: BLE001 -- any capture failure: step without it
                 warnings.warn(f"rollout graph: capturing {K} steps with this policy failed ({err!r}); "
                               "the rollout steps one graph at a time", RuntimeWarning, stacklevel=4)
@@ -218,8 +218,10 @@ class _RolloutChunk:
 
 
 def _copy_all(pairs) -> None:
-    """``dst.copy_(src)`` for each pair: the dense pairs of one dtype and one layout in a single
-    ``torch._foreach_copy_`` (one kernel on CUDA instead of one each), the others one by one."""
+    """``dst.copy_(src)`` for each pair: the dense pairs of one dtype in a single
+    ``torch._foreach_copy_``, the others one by one. On CUDA the multi-tensor kernel is slower
+    than one small copy (9 µs against 1.2 µs at 65 536 rows on an H100: few blocks), but it is
+    one graph node instead of several: the rollout graph's wall time fell with it."""
     groups: dict = {}
     for dst, src in pairs:
         if src.dtype == dst.dtype and src.is_contiguous() and dst.is_contiguous():
@@ -233,11 +235,11 @@ def _copy_all(pairs) -> None:
             torch._foreach_copy_([d for d, _ in group], [s for _, s in group])
 
 
-def _write_only(policy) -> frozenset:
+def _write_only(policy, action_keys) -> frozenset:
     """The root entries ``policy`` writes without reading them (None: TorchRL's random
-    actions, ``"action"``); empty where its keys are not known."""
+    actions, the env's ``action_keys``); empty where its keys are not known."""
     if policy is None:
-        return frozenset({"action"})
+        return frozenset(action_keys)
     ins, outs = getattr(policy, "in_keys", None), getattr(policy, "out_keys", None)
     if ins is None or outs is None or not all(isinstance(k, str) for k in (*ins, *outs)):
         return frozenset()
