@@ -65,8 +65,9 @@ Arguments
     ``env.rollout_chunk`` (32) steps at a time with the policy in the graph:
     :mod:`~fuzzyrl.envs.fast_mdp`, :mod:`~fuzzyrl.envs.rollout_graph`; off by default: the
     graph fixes the Python numbers of the step, such as ``max_steps``, until
-    ``env.release_graph()``, and the policy must be capturable. On an H100 the P1 rollout ran 1.8-2.7x faster than one graph a
-    step at 4 096-1 M robots: 0.37-0.39 of the raw step at 65 536, 0.50 at 262 144, 0.60 at 1 M).
+    ``env.release_graph()``, and the policy must be capturable. On an H100 the P1 rollout ran
+    1.8-2.7x faster than one graph a step at 4 096-1 M robots: 0.37-0.39 of the raw step at
+    65 536, 0.50 at 262 144, 0.60 at 1 M).
 
 Speed
     ``env.rollout`` and TorchRL collectors step through a fused ``step_and_maybe_reset``
